@@ -1,0 +1,38 @@
+# Two commands do all the set-up on a fresh machine:
+#   make book   the whole book on the embedded sample (quick profile) -> book/_build/html
+#   make test   the unit tests and the notebook checks (pytest --nbval)
+# Both create .venv, install the pins and the package, and build the sample city.
+
+PYTHON  ?= python3
+PROFILE ?= quick
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.riskpred-installed
+SAMPLE  := cache/sample_city
+NBVAL   := build/nbval
+
+.PHONY: venv sample notebooks book test clean
+
+$(STAMP): requirements.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q -r requirements.txt
+	$(BIN)/python -m pip install -q --no-deps -e .
+	touch $@
+
+venv: $(STAMP)
+
+sample: venv
+	$(BIN)/riskpred sample-city --out $(SAMPLE)
+
+notebooks: sample
+	$(BIN)/riskpred book --profile $(PROFILE)
+
+book: notebooks
+	$(BIN)/jupyter-book build book/ -W --keep-going
+
+test: sample
+	$(BIN)/riskpred book --profile ci --out $(NBVAL)
+	$(BIN)/pytest --nbval
+
+clean:
+	rm -rf book/_build book/notebooks $(NBVAL)

@@ -1,0 +1,5 @@
+import sys
+
+from riskpred.cli import main
+
+sys.exit(main())

@@ -1,0 +1,204 @@
+"""Execute the book's notebooks with papermill under a named parameter profile.
+
+The sources in ``notebooks/`` are never written to: executed copies land in
+``book/notebooks/`` (or ``--out``), where ``jupyter-book build book/`` finds
+them. A profile (``notebooks/profiles/<name>.yaml``) holds plain parameter
+values: ``parameters`` go to every notebook that declares them in its
+``parameters`` cell, ``notebooks.<stem>`` override them for one notebook.
+
+A run is skipped when the source notebook, its resolved parameters and the
+riskpred package sources are unchanged since its last successful execution
+(recorded in ``<out>/.runner_state.json``), so a re-run after a failure
+restarts at the failing notebook.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOK_DIR = REPO_ROOT / "notebooks"
+PROFILE_DIR = NOTEBOOK_DIR / "profiles"
+DEFAULT_OUT = REPO_ROOT / "book" / "notebooks"
+STATE_FILE = ".runner_state.json"
+
+
+@dataclass(frozen=True)
+class NotebookRun:
+    """One papermill execution: a source notebook, the name of its executed
+    copy, and parameters fixed by the book plan (e.g. the weight scheme)."""
+
+    source: str
+    output: str
+    fixed: dict[str, Any] = field(default_factory=dict)
+
+
+# The book in execution order. The experiment notebook runs once per scheme.
+SCHEMES = ("baseline", "location_risk", "non_stationary", "location_risk+non_stationary")
+BOOK_PLAN: tuple[NotebookRun, ...] = (
+    NotebookRun("01_data_analysis.ipynb", "01_data_analysis.ipynb"),
+)
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    parameters: dict[str, Any]
+    notebooks: dict[str, dict[str, Any]]
+
+    def parameters_for(self, run: NotebookRun) -> dict[str, Any]:
+        stem = Path(run.output).stem
+        resolved = dict(self.parameters)
+        resolved.update(self.notebooks.get(Path(run.source).stem, {}))
+        resolved.update(self.notebooks.get(stem, {}))
+        resolved.update(run.fixed)
+        return resolved
+
+
+def available_profiles(profile_dir: Path = PROFILE_DIR) -> list[str]:
+    return sorted(p.stem for p in profile_dir.glob("*.yaml"))
+
+
+def load_profile(name: str, profile_dir: Path = PROFILE_DIR) -> Profile:
+    path = profile_dir / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"unknown profile {name!r}: no {path}; available: {available_profiles(profile_dir)}")
+    with open(path) as handle:
+        raw = yaml.safe_load(handle) or {}
+    unknown = set(raw) - {"description", "parameters", "notebooks"}
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)}; expected description, parameters, notebooks")
+    parameters = raw.get("parameters") or {}
+    notebooks = raw.get("notebooks") or {}
+    if not isinstance(parameters, dict) or not isinstance(notebooks, dict):
+        raise ValueError(f"{path}: 'parameters' and 'notebooks' must be mappings")
+    return Profile(name, str(raw.get("description", "")), dict(parameters), {k: dict(v or {}) for k, v in notebooks.items()})
+
+
+def declared_parameters(notebook: Path) -> set[str]:
+    """Names assigned in the notebook's ``parameters`` cell."""
+    import papermill
+
+    return set(papermill.inspect_notebook(str(notebook)).keys())
+
+
+def _package_digest() -> str:
+    digest = hashlib.sha256()
+    for path in sorted((REPO_ROOT / "riskpred").rglob("*.py")):
+        digest.update(str(path.relative_to(REPO_ROOT)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def run_key(source: Path, parameters: dict[str, Any], package_digest: str) -> str:
+    digest = hashlib.sha256(source.read_bytes())
+    digest.update(json.dumps(parameters, sort_keys=True, default=str).encode())
+    digest.update(package_digest.encode())
+    return digest.hexdigest()
+
+
+def _read_state(out_dir: Path) -> dict[str, str]:
+    path = out_dir / STATE_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return {}
+
+
+def _write_state(out_dir: Path, state: dict[str, str]) -> None:
+    tmp = out_dir / (STATE_FILE + ".tmp")
+    tmp.write_text(json.dumps(state, indent=1, sort_keys=True))
+    tmp.replace(out_dir / STATE_FILE)
+
+
+class NotebookFailed(RuntimeError):
+    """A notebook of the plan raised; names the notebook and the failing cell."""
+
+
+def execute_book(
+    profile: Profile,
+    out_dir: Path = DEFAULT_OUT,
+    plan: tuple[NotebookRun, ...] = BOOK_PLAN,
+    notebook_dir: Path = NOTEBOOK_DIR,
+    force: bool = False,
+    extra_parameters: dict[str, Any] | None = None,
+    log=print,
+) -> list[tuple[str, str, float]]:
+    """Run every notebook of ``plan`` in order; stop at the first failure.
+
+    Returns (output name, "ran" | "skipped", seconds) per notebook.
+    """
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    state = {} if force else _read_state(out_dir)
+    package_digest = _package_digest()
+    summary = []
+    for index, run in enumerate(plan, start=1):
+        source = notebook_dir / run.source
+        if not source.is_file():
+            raise FileNotFoundError(f"book plan names {source}, which does not exist")
+        wanted = profile.parameters_for(run)
+        wanted.update(extra_parameters or {})
+        declared = declared_parameters(source)
+        parameters = {k: v for k, v in wanted.items() if k in declared}
+        key = run_key(source, parameters, package_digest)
+        target = out_dir / run.output
+        label = f"[{index}/{len(plan)}] {run.output}"
+        if state.get(run.output) == key and target.is_file():
+            log(f"{label}: unchanged since its last successful run, skipped")
+            summary.append((run.output, "skipped", 0.0))
+            continue
+        log(f"{label}: executing {run.source} with {json.dumps(parameters, sort_keys=True)}")
+        started = time.perf_counter()
+        partial = target.with_name(target.stem + ".running.ipynb")
+        try:
+            papermill.execute_notebook(
+                str(source), str(partial), parameters=parameters, cwd=str(out_dir),
+                kernel_name="python3", progress_bar=True,
+            )
+        except BaseException as error:
+            if not isinstance(error, PapermillExecutionError):
+                partial.unlink(missing_ok=True)
+                raise
+            state.pop(run.output, None)
+            _write_state(out_dir, state)
+            failed = target.with_name(target.stem + ".failed.ipynb")
+            if partial.exists():
+                partial.replace(failed)
+            first_line = (error.source or "").strip().splitlines()[:1]
+            raise NotebookFailed(
+                f"{run.source} failed in the cell with execution count {error.exec_count} ({first_line[0] if first_line else ''!s}): "
+                f"{error.ename}: {error.evalue}; executed copy kept at {failed}"
+            ) from None
+        partial.replace(target)
+        elapsed = time.perf_counter() - started
+        state[run.output] = key
+        _write_state(out_dir, state)
+        summary.append((run.output, "ran", elapsed))
+        log(f"{label}: done in {elapsed:.1f} s")
+    return summary
+
+
+def resolve_out_dir(out: str | None) -> Path:
+    return Path(out).resolve() if out else DEFAULT_OUT
+
+
+def environment_defaults() -> dict[str, Any]:
+    """Parameters taken from the environment: a dataroot given once for all notebooks."""
+    extra: dict[str, Any] = {}
+    if os.environ.get("RISKPRED_DATAROOT"):
+        extra["dataroot"] = os.environ["RISKPRED_DATAROOT"]
+    return extra

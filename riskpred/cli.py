@@ -1,0 +1,36 @@
+"""The ``riskpred`` command. Each sub-command lives in ``riskpred.commands.<name>``
+and exposes ``register(subparsers)``, which adds its parser and sets
+``func`` (called with the parsed arguments, returns an exit code)."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Order is the order shown by --help.
+COMMAND_MODULES = (
+    "book",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="riskpred", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"riskpred.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, RuntimeError) as error:
+        # Input problems are reported in one line, never as a deep traceback.
+        print(f"riskpred {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

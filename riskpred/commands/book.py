@@ -1,0 +1,38 @@
+"""``riskpred book``: execute every notebook of the book under a profile."""
+from __future__ import annotations
+
+import argparse
+
+from riskpred import book
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "book", help="execute the book's notebooks with papermill into book/notebooks",
+        description=book.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--profile", default="quick", help="parameter profile: %(default)s; one of notebooks/profiles/*.yaml")
+    parser.add_argument("--dataroot", default=None, help="a nuScenes-format dataroot (overrides the profile's)")
+    parser.add_argument("--version", dest="data_version", default=None, help="the dataset version folder, e.g. v1.0-mini")
+    parser.add_argument("--out", default=None, help="folder for the executed notebooks (default book/notebooks)")
+    parser.add_argument("--force", action="store_true", help="re-execute notebooks even if unchanged")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    profile = book.load_profile(args.profile)
+    extra = book.environment_defaults()
+    if args.dataroot:
+        extra["dataroot"] = args.dataroot
+    if args.data_version:
+        extra["version"] = args.data_version
+    out_dir = book.resolve_out_dir(args.out)
+    try:
+        summary = book.execute_book(profile, out_dir=out_dir, force=args.force, extra_parameters=extra)
+    except book.NotebookFailed as failure:
+        print(f"riskpred book: {failure}")
+        return 1
+    ran = sum(1 for _, status, _ in summary if status == "ran")
+    print(f"riskpred book: profile {profile.name}: {ran} executed, {len(summary) - ran} unchanged, into {out_dir}")
+    return 0

@@ -1,0 +1,30 @@
+"""Where things live: the repository root, the cache, the shared data.
+
+Notebook parameters hold paths relative to the repository root, so the same
+value works in ``jupyter lab`` (cwd ``notebooks/``), under papermill (cwd
+``book/notebooks/``) and under ``pytest --nbval``.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def resolve(path: str | os.PathLike) -> Path:
+    """An absolute path: absolute inputs unchanged, others relative to the repo root."""
+    path = Path(os.path.expanduser(str(path)))
+    return path if path.is_absolute() else (REPO_ROOT / path).resolve()
+
+
+def shared_data() -> Path:
+    """Real public data (ETH/UCY, released heatmap counts, weights): env
+    ``RISKPRED_SHARED_DATA``, default ``<repo>/../shared/data``."""
+    return resolve(os.environ.get("RISKPRED_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
+
+
+def cache_dir() -> Path:
+    """Derived data (sample city, preprocessed scenes, trained models): env
+    ``RISKPRED_CACHE``, default ``<repo>/cache``."""
+    return resolve(os.environ.get("RISKPRED_CACHE", REPO_ROOT / "cache"))

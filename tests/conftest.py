@@ -1,0 +1,21 @@
+"""Shared fixtures: the repo root, the shared data folder, the sample city."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from riskpred import paths
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return paths.REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    root = paths.shared_data()
+    if not root.is_dir():
+        pytest.skip(f"shared data not found at {root} (set RISKPRED_SHARED_DATA)")
+    return root
