@@ -1,0 +1,195 @@
+"""Tables I-IV in the paper's layout, with example counts and paired-bootstrap differences.
+
+Each table: rows = schemes, columns = (horizon, slice). ``values`` holds the
+mean metric over the scheme's examples in the slice, ``counts`` the number of
+examples behind it, ``diff`` / ``ci_low`` / ``ci_high`` the mean paired
+difference to the baseline with its 95 % bootstrap interval, ``diff_counts``
+the number of matched examples. Lower is better for both metrics (FDE in m,
+KDE NLL in nats), so the best value per column is the smallest, compared at
+the displayed precision (ties are all bold, as in the paper).
+"""
+from __future__ import annotations
+
+import html
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
+from riskpred.report.slices import SliceConfig, ordered_schemes, paired_difference, per_example, slice_masks
+
+SCHEME_LABELS = {"baseline": "Baseline", "location_risk": "Location-Risk", "non_stationary": "Non-Stationary",
+                 "location_risk+non_stationary": "Location-Risk+Non-Stationary"}
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    key: str  # "I" .. "IV"
+    caption: str
+    node_type: str  # VEHICLE | PEDESTRIAN
+    metric: str  # a result-table column
+    metric_label: str  # column-group header, e.g. "Vehicle FDE (m)"
+    kind: str  # "speed" or "location" slices
+    decimals: int
+
+
+TABLE_SPECS = (
+    TableSpec("I", "Vehicles by speed class: most-likely FDE", "VEHICLE", "fde_ml", "Vehicle FDE (m)", "speed", 2),
+    TableSpec("II", "Vehicles by location risk: most-likely FDE", "VEHICLE", "fde_ml", "Vehicle FDE (m)", "location", 2),
+    TableSpec("III", "Vehicles by location risk: KDE NLL", "VEHICLE", "kde_nll", "Vehicle KDE NLL (nats)", "location", 2),
+    TableSpec("IV", "Pedestrians by location risk: most-likely FDE", "PEDESTRIAN", "fde_ml", "Pedestrian FDE (m)",
+              "location", 3),
+)
+
+
+@dataclass
+class PaperTable:
+    spec: TableSpec
+    values: pd.DataFrame  # [schemes, (horizon_s, slice)]
+    counts: pd.DataFrame  # same shape, examples behind each value
+    diff: pd.DataFrame  # [schemes other than baseline, (horizon_s, slice)]
+    ci_low: pd.DataFrame
+    ci_high: pd.DataFrame
+    diff_counts: pd.DataFrame
+    baseline: str = "baseline"
+    bootstrap: BootstrapConfig = field(default_factory=BootstrapConfig)
+
+
+def build_table(results: pd.DataFrame, spec: TableSpec, config: SliceConfig | None = None,
+                bootstrap: BootstrapConfig | None = None) -> PaperTable:
+    """One of Tables I-IV from a result table (``riskpred.results`` columns)."""
+    config = config or SliceConfig()
+    bootstrap = bootstrap or BootstrapConfig()
+    subset = results[results["node_type"] == spec.node_type]
+    if subset.empty:
+        raise ValueError(f"Table {spec.key}: the result table has no {spec.node_type} rows")
+    schemes = ordered_schemes(subset["scheme"].unique())
+    if config.baseline not in schemes:
+        raise ValueError(f"Table {spec.key}: no rows of the baseline scheme {config.baseline!r}; have {schemes}")
+    others = [s for s in schemes if s != config.baseline]
+    cells: dict[str, dict] = {k: {} for k in ("values", "counts", "diff", "low", "high", "n")}
+    for horizon in config.horizons_s:
+        examples = per_example(results, spec.metric, spec.node_type, horizon)
+        for name, mask in slice_masks(examples, spec.node_type, spec.kind, config).items():
+            column = (horizon, name)
+            part = examples[mask]
+            values = {s: part[s].mean() if s in part else np.nan for s in schemes}
+            counts = {s: int(part[s].notna().sum()) if s in part else 0 for s in schemes}
+            cells["values"][column], cells["counts"][column] = values, counts
+            for kind in ("diff", "low", "high", "n"):
+                cells[kind][column] = {}
+            for s in others:
+                res = paired_bootstrap(paired_difference(part, s, config.baseline) if s in part else [],
+                                       bootstrap, key=f"{spec.key}|{s}|{horizon}|{name}")
+                cells["diff"][column][s], cells["low"][column][s] = res.mean, res.low
+                cells["high"][column][s], cells["n"][column][s] = res.high, res.n
+
+    def frame(kind: str, index: list[str], dtype=float) -> pd.DataFrame:
+        out = pd.DataFrame(cells[kind], index=index).astype(dtype)
+        out.columns = pd.MultiIndex.from_tuples(out.columns, names=["horizon_s", "slice"])
+        out.index.name = "scheme"
+        return out
+
+    return PaperTable(spec, frame("values", schemes), frame("counts", schemes, int), frame("diff", others),
+                      frame("low", others), frame("high", others), frame("n", others, int), config.baseline,
+                      bootstrap)
+
+
+def build_paper_tables(results: pd.DataFrame, config: SliceConfig | None = None,
+                       bootstrap: BootstrapConfig | None = None) -> dict[str, PaperTable]:
+    """Tables I-IV keyed "I" .. "IV"; a table whose node type has no rows is left out."""
+    present = set(results["node_type"].unique())
+    return {s.key: build_table(results, s, config, bootstrap) for s in TABLE_SPECS if s.node_type in present}
+
+
+def best_cells(table: PaperTable) -> pd.DataFrame:
+    """True where a value is the best (smallest, at the displayed precision) of its column."""
+    rounded = table.values.round(table.spec.decimals)
+    return rounded.eq(rounded.min(axis=0), axis=1) & rounded.notna()
+
+
+def _fmt(value: float, decimals: int, signed: bool = False) -> str:
+    if not np.isfinite(value):
+        return "-"
+    return f"{value:+.{decimals}f}" if signed else f"{value:.{decimals}f}"
+
+
+def _layout(table: PaperTable) -> tuple[list[str], list[str], list[list[str]], list[list[str]]]:
+    """(group headers, slice headers, value rows, difference rows) as plain cell strings (bold marked)."""
+    d = table.spec.decimals
+    best = best_cells(table)
+    columns = list(table.values.columns)
+    groups = [f"{table.spec.metric_label} @{h:g}s" for h, _ in columns]
+    slices = [s for _, s in columns]
+    value_rows = []
+    for scheme in table.values.index:
+        row = [SCHEME_LABELS.get(scheme, scheme)]
+        for col in columns:
+            text = _fmt(table.values.loc[scheme, col], d)
+            if best.loc[scheme, col]:
+                text = f"**{text}**"
+            row.append(f"{text} (n={table.counts.loc[scheme, col]})")
+        value_rows.append(row)
+    diff_rows = []
+    for scheme in table.diff.index:
+        row = [SCHEME_LABELS.get(scheme, scheme)]
+        for col in columns:
+            low, high = table.ci_low.loc[scheme, col], table.ci_high.loc[scheme, col]
+            beyond = np.isfinite(low) and (low > 0 or high < 0)
+            mark = "*" if beyond else ""
+            row.append(f"{_fmt(table.diff.loc[scheme, col], d + 1, True)}{mark} "
+                       f"[{_fmt(low, d + 1, True)}, {_fmt(high, d + 1, True)}] (n={table.diff_counts.loc[scheme, col]})")
+        diff_rows.append(row)
+    return groups, slices, value_rows, diff_rows
+
+
+def to_markdown(table: PaperTable) -> str:
+    """The table as markdown: values with counts (best in bold), then differences to the baseline."""
+    groups, slices, value_rows, diff_rows = _layout(table)
+    # a group header only on the first column of each horizon, as the paper prints it
+    shown = [g if i == 0 or g != groups[i - 1] else "" for i, g in enumerate(groups)]
+    conf = round(100 * table.bootstrap.confidence)
+    lines = [f"**Table {table.spec.key}.** {table.spec.caption} (n = examples per cell; best per column in bold)",
+             "", "| Model | " + " | ".join(shown) + " |", "|---" * (len(groups) + 1) + "|",
+             "| | " + " | ".join(slices) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in value_rows]
+    if diff_rows:
+        lines += ["", f"Difference to {SCHEME_LABELS.get(table.baseline, table.baseline)} (scheme minus "
+                  f"baseline, negative = better) with its {conf}% paired-bootstrap CI over the same examples; "
+                  "* = CI excludes 0", "", "| Model | " + " | ".join(shown) + " |",
+                  "|---" * (len(groups) + 1) + "|", "| | " + " | ".join(slices) + " |"]
+        lines += ["| " + " | ".join(r) + " |" for r in diff_rows]
+    return "\n".join(lines) + "\n"
+
+
+def _html_cell(text: str, tag: str = "td") -> str:
+    escaped = html.escape(text)
+    if escaped.startswith("**"):
+        end = escaped.index("**", 2)
+        escaped = f"<b>{escaped[2:end]}</b>{escaped[end + 2:]}"
+    return f"<{tag}>{escaped}</{tag}>"
+
+
+def to_html(table: PaperTable) -> str:
+    """The same content as ``to_markdown`` as an HTML fragment (horizon headers spanning their slices)."""
+    groups, slices, value_rows, diff_rows = _layout(table)
+    spans: list[tuple[str, int]] = []
+    for g in groups:
+        if spans and spans[-1][0] == g:
+            spans[-1] = (g, spans[-1][1] + 1)
+        else:
+            spans.append((g, 1))
+    head = ("<tr><th rowspan='2'>Model</th>" + "".join(f"<th colspan='{n}'>{html.escape(g)}</th>" for g, n in spans)
+            + "</tr><tr>" + "".join(f"<th>{html.escape(s)}</th>" for s in slices) + "</tr>")
+
+    def body(rows):
+        return "".join("<tr>" + "".join(_html_cell(c) for c in r) + "</tr>" for r in rows)
+
+    out = (f"<table><caption>Table {table.spec.key}. {html.escape(table.spec.caption)} "
+           f"(n = examples per cell; best per column in bold)</caption><thead>{head}</thead>"
+           f"<tbody>{body(value_rows)}</tbody></table>")
+    if diff_rows:
+        out += (f"<table><caption>Difference to the baseline with its paired-bootstrap CI; * = CI excludes 0"
+                f"</caption><thead>{head}</thead><tbody>{body(diff_rows)}</tbody></table>")
+    return out

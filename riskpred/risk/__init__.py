@@ -1,0 +1,22 @@
+"""Location-risk heatmaps and per-example loss weights (the paper's method).
+
+Needs no model; imports no data adapter (the ``Batch`` type only, for annotations).
+"""
+from riskpred.risk.grid import Grid
+from riskpred.risk.heatmap import (
+    ROLE_MOVING_VEHICLE, ROLE_OTHER, ROLE_VRU, HeatmapConfig, InteractionLocation, Interactions, RiskHeatmap,
+    build_heatmap, closest_interactions, count_on_grid, interaction_points, load_heatmaps, normalize_counts,
+    save_heatmaps,
+)
+from riskpred.risk.paper_counts import PAPER_MAPS, paper_heatmaps, place_paper_counts, read_grid_info, summarize_heatmaps
+from riskpred.risk.weights import (
+    WeightScheme, batch_weights, example_weights, location_weights, parse_scheme, weight_batch,
+)
+
+__all__ = [
+    "Grid", "ROLE_MOVING_VEHICLE", "ROLE_OTHER", "ROLE_VRU", "HeatmapConfig", "InteractionLocation",
+    "Interactions", "RiskHeatmap", "build_heatmap", "closest_interactions", "count_on_grid",
+    "interaction_points", "load_heatmaps", "normalize_counts", "save_heatmaps", "PAPER_MAPS",
+    "paper_heatmaps", "place_paper_counts", "read_grid_info", "summarize_heatmaps", "WeightScheme",
+    "batch_weights", "example_weights", "location_weights", "parse_scheme", "weight_batch",
+]

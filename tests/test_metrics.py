@@ -1,0 +1,101 @@
+"""Metrics against hand computation, brute-force loops and scipy.stats.gaussian_kde."""
+import numpy as np
+import pytest
+import torch
+from scipy.stats import gaussian_kde
+
+from riskpred.metrics import (
+    ade, ade_best_of_n, ade_most_likely, fde, fde_best_of_n, fde_most_likely, kde_log_density, kde_nll,
+    road_violation_rate,
+)
+
+
+def test_ade_fde_by_hand():
+    truth = np.zeros((1, 3, 2))
+    pred = np.array([[[3.0, 4.0], [0.0, 1.0], [6.0, 8.0]]])  # errors 5, 1, 10
+    assert ade(pred, truth) == pytest.approx([16 / 3])
+    assert fde(pred, truth) == pytest.approx([10.0])
+    assert isinstance(ade_most_likely(torch.tensor(pred), torch.tensor(truth)), torch.Tensor)
+    assert fde_most_likely(pred, truth) == pytest.approx([10.0])
+
+
+def test_best_of_n_is_chosen_independently_per_agent():
+    rng = np.random.default_rng(0)
+    samples, truth = rng.normal(size=(20, 7, 6, 2)), rng.normal(size=(7, 6, 2))
+    want_ade, want_fde = np.empty(7), np.empty(7)
+    for b in range(7):  # the original: per agent, min over samples of each error separately
+        errs = [np.linalg.norm(samples[s, b] - truth[b], axis=-1) for s in range(20)]
+        want_ade[b] = min(e.mean() for e in errs)
+        want_fde[b] = min(e[-1] for e in errs)
+    np.testing.assert_allclose(ade_best_of_n(samples, truth), want_ade)
+    np.testing.assert_allclose(fde_best_of_n(samples, truth), want_fde)
+    # the two minima come from different samples for some agent in this draw
+    arg_ade = np.linalg.norm(samples - truth, axis=-1).mean(-1).argmin(0)
+    arg_fde = np.linalg.norm(samples - truth, axis=-1)[..., -1].argmin(0)
+    assert (arg_ade != arg_fde).any()
+
+
+def scipy_kde_nll(samples, truth):
+    s, b, t, _ = samples.shape
+    out = np.empty(b)
+    for i in range(b):
+        lp = [max(gaussian_kde(samples[:, i, k].T).logpdf(truth[i, k])[0], -20.0) for k in range(t)]
+        out[i] = -np.mean(lp)
+    return out
+
+
+@pytest.mark.parametrize("n_samples", [50, 2000])
+def test_kde_nll_equals_scipy(n_samples):
+    rng = np.random.default_rng(n_samples)
+    b, t = 6, 5
+    scale = rng.uniform(0.05, 3.0, (1, b, t, 2))
+    shear = rng.normal(size=(1, b, t, 1))
+    z = rng.normal(size=(n_samples, b, t, 2))
+    samples = np.stack([z[..., 0], z[..., 1] + shear[..., 0] * z[..., 0]], -1) * scale + rng.normal(size=(b, t, 2))
+    truth = rng.normal(size=(b, t, 2)) * 2
+    truth[0, 0] += 100.0  # far away: clipped at -20
+    want = scipy_kde_nll(samples, truth)
+    got = kde_nll(torch.tensor(samples, dtype=torch.float32), torch.tensor(truth, dtype=torch.float32))
+    np.testing.assert_allclose(got.numpy(), want, atol=1e-3)
+    np.testing.assert_allclose(kde_nll(samples, truth), want, atol=1e-9)
+    assert kde_log_density(samples, truth)[0, 0] == -20.0
+
+
+def test_kde_chunking_does_not_change_the_result():
+    rng = np.random.default_rng(5)
+    samples, truth = rng.normal(size=(40, 9, 3, 2)), rng.normal(size=(9, 3, 2))
+    np.testing.assert_allclose(kde_log_density(samples, truth, max_elements=1),
+                               kde_log_density(samples, truth), rtol=1e-12)
+
+
+def test_kde_singular_samples_give_nan():
+    samples = np.zeros((10, 2, 1, 2))
+    samples[:, 1, 0] = np.random.default_rng(0).normal(size=(10, 2))
+    out = kde_nll(samples, np.zeros((2, 1, 2)))
+    assert np.isnan(out[0]) and np.isfinite(out[1])
+
+
+def test_road_violation_rate_on_a_hand_raster():
+    # 4 x 4 cells of 1 m from origin (10, 20); the west column (col 0) is off-road
+    drivable = np.ones((4, 4), bool)
+    drivable[:, 0] = False
+    base = np.array([[11.5, 20.5], [12.5, 21.5]])  # on road
+    samples = np.stack([
+        np.stack([base, base]),  # agent 0 and 1 both on road
+        np.stack([base, [[10.5, 20.5], [12.5, 21.5]]]),  # agent 1 touches col 0
+        np.stack([[[11.5, 20.5], [15.5, 21.5]], base]),  # agent 0 leaves the raster (x = 15.5)
+    ])  # [S=3, B=2, T=2, 2]
+    np.testing.assert_allclose(road_violation_rate(samples, drivable, (10.0, 20.0), 1.0), [1 / 3, 1 / 3])
+    np.testing.assert_allclose(road_violation_rate(samples, drivable, (10.0, 20.0), 1.0,
+                                                   outside_is_violation=False), [0.0, 1 / 3])
+    # a one-cell margin makes col 1 off-road too: every sample of both agents touches it
+    np.testing.assert_allclose(road_violation_rate(samples, drivable, (10.0, 20.0), 1.0, margin_cells=1), [1.0, 1.0])
+    tensor_rate = road_violation_rate(torch.tensor(samples), torch.tensor(drivable), (10.0, 20.0), 1.0)
+    assert isinstance(tensor_rate, torch.Tensor) and torch.allclose(tensor_rate, torch.tensor([1 / 3, 1 / 3]).double())
+
+
+def test_shape_errors_are_clear():
+    with pytest.raises(ValueError, match=r"samples must have shape \[S, B, T, 2\]"):
+        kde_nll(np.zeros((3, 4, 2)), np.zeros((3, 4, 2)))
+    with pytest.raises(ValueError, match="does not end in truth's shape"):
+        ade(np.zeros((2, 5, 2)), np.zeros((2, 4, 2)))

@@ -1,0 +1,88 @@
+"""Figures 1-3 built from a small synthetic result table hold the expected numbers."""
+import numpy as np
+import pytest
+from matplotlib.collections import PathCollection
+from matplotlib.container import BarContainer
+from matplotlib.figure import Figure
+
+from riskpred.report import BootstrapConfig, SliceConfig, binned_difference, map_bin_difference
+from riskpred.report.figures import (
+    plot_difference_by_bin, plot_fde_difference_map, plot_heatmap, plot_high_risk_map, plot_paper_heatmaps,
+    plot_speed_distribution, plot_weight_distribution,
+)
+from riskpred.risk import Grid, RiskHeatmap, normalize_counts
+from test_report_tables import PEDESTRIANS, VEHICLES, known_results
+
+
+@pytest.fixture
+def heatmap():
+    counts = np.zeros((4, 4))
+    counts[3, 3], counts[1, 2] = 8.0, 2.0
+    return RiskHeatmap("north", Grid(0.0, 80.0, 0.0, 40.0, 4, 4), counts, normalize_counts(counts))
+
+
+def test_map_bin_difference_and_figure_1c(heatmap):
+    results = known_results()
+    # vehicles sit at (10 i, 5 i): i = 0, 1 in bin (0, 0); 2, 3 in (1, 1)... on a 20 m x 10 m grid
+    diff, counts = map_bin_difference(results, "location_risk", heatmap.grid, "north", horizon_s=3.0)
+    expected_counts = np.zeros((4, 4), int)
+    for i in range(len(VEHICLES)):
+        expected_counts[min(int(5 * i // 10), 3), int(10 * i // 20)] += 1
+    np.testing.assert_array_equal(counts, expected_counts)
+    assert np.allclose(diff[counts > 0], -0.1) and np.isnan(diff[counts == 0]).all()
+    fig = plot_fde_difference_map(results, "location_risk", heatmap, background=np.ones((8, 8)),
+                                  background_extent=heatmap.grid.extent)
+    dots = [c for c in fig.axes[0].collections if isinstance(c, PathCollection)][0]
+    assert len(dots.get_offsets()) == (counts > 0).sum()
+    colours = dots.get_array()
+    assert np.allclose(colours, -0.1) and dots.norm.vmin == -1.0 and dots.norm.vmax == 1.0
+    worse = results.copy()
+    worse.loc[worse["scheme"] == "non_stationary", "fde_ml"] += 5.0  # clipped to red, not rescaled
+    fig = plot_fde_difference_map(worse, "non_stationary", heatmap)
+    dots = [c for c in fig.axes[0].collections if isinstance(c, PathCollection)][0]
+    assert np.allclose(dots.cmap(dots.norm(dots.get_array())), dots.cmap(1.0))
+
+
+def test_heatmap_figures(heatmap):
+    fig = plot_heatmap(heatmap)
+    image = fig.axes[0].get_images()[0]
+    np.testing.assert_array_equal(image.get_array(), heatmap.weights)
+    assert tuple(image.get_extent()) == heatmap.grid.extent
+    fig = plot_high_risk_map(heatmap, threshold=5.5)
+    high = fig.axes[0].get_images()[-1].get_array()
+    assert (~high.mask).sum() == 1 and high[3, 3] == 10.0
+    fig = plot_paper_heatmaps({"b": heatmap, "a": heatmap, "c": heatmap})
+    assert [ax.get_title() for ax in fig.axes if ax.get_images()] == ["a", "b", "c"]
+
+
+def test_distribution_figures():
+    results = known_results()
+    fig = plot_speed_distribution(results)
+    ax = fig.axes[0]
+    heights = [sum(p.get_height() for p in c) for c in ax.containers]
+    assert heights == [2, 6]  # stationary, non-stationary examples
+    assert any("> 14 m/s: 3" in t.get_text() for t in ax.get_legend().get_texts())
+    fig = plot_weight_distribution(results, "VEHICLE")
+    lines = sorted(line.get_xdata()[0] for line in fig.axes[0].get_lines())
+    assert lines == [3.25, 5.5]
+    assert sum(p.get_height() for p in fig.axes[0].patches) == len(VEHICLES)
+    fig = plot_weight_distribution(results, "PEDESTRIAN", SliceConfig(weight_edges=(4.0, 6.0, 8.0)))
+    assert [line.get_xdata()[0] for line in fig.axes[0].get_lines()] == [4.0]
+    assert sum(p.get_height() for p in fig.axes[0].patches) == len(PEDESTRIANS)
+
+
+def test_difference_by_bin_figure_3():
+    results = known_results()
+    edges = (0.0, 7.0, 14.0, 25.0)
+    table = binned_difference(results, "non_stationary", "max_hist_speed", edges, "VEHICLE",
+                              bootstrap=BootstrapConfig(n_resamples=100))
+    speeds = np.array([v[1] for v in VEHICLES])
+    assert table["n"].tolist() == [int(((speeds >= lo) & (speeds < hi)).sum()) for lo, hi in
+                                   zip(edges[:-1], edges[1:])]
+    assert np.allclose(table["mean_diff"], 0.05)
+    fig = plot_difference_by_bin(results, "location_risk", "location_weight", (1.0, 3.25, 5.5, 10.0), "PEDESTRIAN",
+                                 bootstrap=BootstrapConfig(n_resamples=100))
+    assert isinstance(fig, Figure)
+    bars = next(c for c in fig.axes[0].containers if isinstance(c, BarContainer))
+    assert np.allclose([b.get_height() for b in bars.patches], [-0.1, -0.1, -0.1])
+    assert [t.get_text() for t in fig.axes[0].texts] == ["n=1", "n=1", "n=1"]
