@@ -19,9 +19,10 @@ examples:
   (metres, m/s, m/s^2, rad, rad/s); rows before ``first_history_index`` are
   padding (zeros) and must never be read.
 * ``hist_st`` is ``x_st_t``: the history standardised with the node type's
-  state mean/std, except that the mean of the position and velocity dims (all
-  dims the node and itself share) is the agent's own current state
-  (``hist[:, -1]``) and the position std is the same-type attention radius.
+  state mean/std, except that the mean of the position dims is the agent's
+  own current position (``hist[:, -1, :2]``; the other dims keep mean 0, as the
+  original's ``rel_state[0:2]``) and the position std is the same-type
+  attention radius.
 * ``fut`` / ``fut_st`` are ``y_t`` / ``y_st_t``: future positions [B, F, 2]
   in the scene frame, and the same relative to the current position and
   scaled by the prediction-state std. Rows past ``fut_len`` are padding.
@@ -44,6 +45,21 @@ examples:
   [B] is True when the whole observed history has zero velocity (the vehicle
   stationary rule); ``path_length`` [B] (m) from the first history to the last
   future step; ``weight`` [B] multiplies each example's log-likelihood term.
+
+Added by the data path (riskpred.data.examples):
+
+* Note on ``hist_st``: as the original code does (``rel_state[0:2] =
+  x[-1, 0:2]``), only the POSITION dims are taken relative to the current
+  state; velocity, acceleration and heading keep mean 0. The neighbours'
+  states are relative to the agent's current state on all shared dims.
+
+* ``edge_mask_all_types`` [B] is ``clamp(sum of the edge values of ALL the
+  agent's neighbours, whatever their type, max=1)``: the value the original
+  multiplies into every edge type's encoding (its ``neighbors_edge_value``
+  holds the scaling of all connected nodes under each edge key).
+* ``rotation_deg`` [B] is the augmentation rotation (degrees, about the scene
+  origin) applied to ``hist``, ``fut`` and the neighbours; 0 without
+  augmentation. Map patches and ``pos_raw`` are never rotated.
 """
 from __future__ import annotations
 
@@ -79,6 +95,9 @@ class Batch:
     stationary_hist: Optional[torch.Tensor] = None  # [B] bool
     path_length: Optional[torch.Tensor] = None  # [B] metres
     weight: Optional[torch.Tensor] = None  # [B]
+    # additions (see the docstring)
+    edge_mask_all_types: Optional[torch.Tensor] = None  # [B]
+    rotation_deg: Optional[torch.Tensor] = None  # [B] degrees
 
     @property
     def size(self) -> int:

@@ -1,0 +1,51 @@
+"""``riskpred preprocess``: a nuScenes-format dataroot (or the ETH/UCY folders)
+-> scene arrays in DIR/scenes/*.npz and DIR/report.json."""
+from __future__ import annotations
+
+import argparse
+import json
+
+from riskpred.data.cache import write_scene_set
+from riskpred.data.config import eth_ucy_config, nuscenes_config
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("preprocess", help="turn a dataset into scene arrays with a count report",
+                                   description=__doc__.splitlines()[0])
+    parser.add_argument("--dataroot", required=True, help="nuScenes dataroot (holding <version>/ and maps/), "
+                        "or the eth_ucy folder with --eth-ucy")
+    parser.add_argument("--version", default="v1.0-mini", help="nuScenes table folder, e.g. v1.0-trainval")
+    parser.add_argument("--scenes", default="all", help="'all' or a split name (official lists or splits.json); "
+                        "with --eth-ucy: train, val or test")
+    parser.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    parser.add_argument("--derivative", choices=("central", "causal"), default="central",
+                        help="velocity/acceleration by central (published) or causal differences")
+    parser.add_argument("--no-maps", action="store_true", help="skip map rasters (nuScenes)")
+    parser.add_argument("--eth-ucy", metavar="SPLIT", default=None,
+                        help="read ETH/UCY leave-one-out split SPLIT (eth, hotel, univ, zara1, zara2) instead")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.eth_ucy:
+        from riskpred.data.eth_ucy import load_eth_ucy
+
+        config = eth_ucy_config(derivative=args.derivative)
+        data_class = "train" if args.scenes == "all" else args.scenes
+        scenes, report = load_eth_ucy(args.dataroot, args.eth_ucy, data_class, config)
+        source = {"dataset": "eth_ucy", "root": str(args.dataroot), "split": args.eth_ucy, "class": data_class}
+    else:
+        from riskpred.data.nuscenes import load_nuscenes
+
+        config = nuscenes_config(derivative=args.derivative)
+        scenes, report = load_nuscenes(args.dataroot, args.version, args.scenes, config,
+                                       with_maps=not args.no_maps, progress=not args.quiet)
+        source = {"dataset": "nuscenes", "dataroot": str(args.dataroot), "version": args.version,
+                  "scenes": args.scenes}
+    if not scenes:
+        raise ValueError(f"{args.dataroot}: no usable scene for --scenes {args.scenes} (dropped: {report['dropped']})")
+    out = write_scene_set(args.out, scenes, report, config, source)
+    summary = json.loads((out / "report.json").read_text())
+    print(json.dumps({k: summary[k] for k in ("scenes", "agents", "stationary_vehicles", "dropped", "examples")}))
+    return 0

@@ -1,0 +1,91 @@
+"""ETH/UCY text files (Trajectron++ leave-one-out splits) -> scene arrays.
+
+Each ``.txt`` (tab-separated ``frame_id track_id x y``, metres) is one scene:
+t = frame_id // 10 minus the file's smallest such value (dt 0.4 s), positions
+minus the file's mean position (``origin``), pedestrians only, no map. Scene
+names are ``<split>_<class>`` as the original (several files may share one).
+"""
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import pandas as pd
+
+from .config import NODE_TYPE_IDS, DataConfig, eth_ucy_config
+from .nuscenes import scene_report
+from .scenes import SceneArrays
+from .smoothing import track_states
+
+SPLITS = ("eth", "hotel", "univ", "zara1", "zara2")
+DATA_CLASSES = ("train", "val", "test")
+
+
+def read_eth_ucy_file(path: Path, name: str, config: DataConfig, counts: Counter) -> Optional[SceneArrays]:
+    try:
+        data = pd.read_csv(path, sep="\t", index_col=False, header=None)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path}: not a tab-separated frame_id/track_id/x/y file ({error})") from None
+    if data.shape[1] != 4:
+        raise ValueError(f"{path}: {data.shape[1]} columns, expected 4 (frame_id, track_id, x, y)")
+    data.columns = ["frame", "track", "x", "y"]
+    try:
+        frame = pd.to_numeric(data["frame"], downcast="integer").to_numpy()
+        track = pd.to_numeric(data["track"], downcast="integer")
+    except ValueError as error:
+        raise ValueError(f"{path}: non-numeric frame or track id ({error})") from None
+    frame = frame // 10
+    frame = (frame - frame.min()).astype(np.int64)
+    raw = data[["x", "y"]].to_numpy(np.float64)
+    origin = raw.mean(axis=0)
+    order = np.argsort(frame, kind="stable")
+    frame, raw, track = frame[order], raw[order], track.astype(str).to_numpy()[order]
+    codes, ids = pd.factorize(track)
+    num, num_frames = len(ids), int(frame.max()) + 1
+    n_obs = np.bincount(codes, minlength=num)
+    first = np.full(num, num_frames, np.int64)
+    last = np.full(num, -1, np.int64)
+    np.minimum.at(first, codes, frame)
+    np.maximum.at(last, codes, frame)
+    too_short = n_obs < 2
+    gap = ~too_short & (last - first + 1 != n_obs)
+    counts["agent_fewer_than_2_annotations"] += int(too_short.sum())
+    counts["agent_gap_in_frames"] += int(gap.sum())
+    keep = ~(too_short | gap)
+    if not keep.any():
+        counts["scene_without_agents"] += 1
+        return None
+    remap = np.cumsum(keep) - 1
+    rows = keep[codes]
+    a, f = remap[codes[rows]], frame[rows]
+    k = int(keep.sum())
+    pos_raw = np.full((k, num_frames, 2), np.nan)
+    pos_raw[a, f] = raw[rows]
+    no = np.zeros(k, bool)
+    state, stationary, curvature, length = track_states(
+        pos_raw - origin, np.where(np.isnan(pos_raw[..., 0]), np.nan, 0.0), first[keep], last[keep], no, no,
+        config.dt, config.derivative)
+    return SceneArrays(
+        name=name, map_name="", dt=config.dt, origin=origin, agent_id=np.asarray(ids[keep], dtype=str),
+        agent_type=np.full(k, NODE_TYPE_IDS["PEDESTRIAN"], np.int8), is_robot=no, first_frame=first[keep],
+        last_frame=last[keep], stationary=stationary, curvature=curvature, track_length=length,
+        size=np.zeros((k, 3)), state=state, pos_raw=pos_raw)
+
+
+def load_eth_ucy(root: str | Path, split: str, data_class: str, config: Optional[DataConfig] = None
+                 ) -> tuple[list[SceneArrays], dict]:
+    """Scenes of ``root/<split>/<data_class>/*.txt`` (sorted by file name) and a report."""
+    config = config or eth_ucy_config()
+    if split not in SPLITS:
+        raise ValueError(f"ETH/UCY split {split!r}; expected one of {SPLITS}")
+    if data_class not in DATA_CLASSES:
+        raise ValueError(f"ETH/UCY data class {data_class!r}; expected one of {DATA_CLASSES}")
+    folder = Path(root) / split / data_class
+    files = sorted(folder.glob("*.txt"))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no .txt files (expected the Trajectron++ ETH/UCY layout)")
+    counts: Counter = Counter()
+    scenes = [s for s in (read_eth_ucy_file(p, f"{split}_{data_class}", config, counts) for p in files) if s]
+    return scenes, scene_report(scenes, counts)

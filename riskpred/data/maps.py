@@ -1,0 +1,175 @@
+"""Map rasters (scene frame, ``resolution`` px/m, x index first) and batched
+rotated patch crops.
+
+Raster channels (Trajectron++): VEHICLE = [max(lane, road_segment,
+drivable_area), road_divider, lane_divider]; PEDESTRIAN = [walkway,
+ped_crossing, max(lane, road_segment, drivable_area)]. ``raster[c, i, j]``
+covers scene point (i / res, j / res).
+
+Patch convention: ``patch[c, r, s]`` samples the raster at pixel
+``centre + R(heading) @ (r - behind, s - lateral_left)``: rows run from
+``behind`` px behind the agent to ``ahead`` px ahead along its heading, columns
+from ``lateral`` px to its right (s = 0) to its left. Bilinear, zero outside.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+MAP_LAYERS = ("lane", "road_segment", "drivable_area", "road_divider", "lane_divider", "ped_crossing", "walkway")
+
+
+def _parts(geometry, kind: str) -> list:
+    """The Polygon (kind 'Polygon') or LineString parts of any shapely geometry."""
+    if geometry.is_empty:
+        return []
+    if geometry.geom_type == kind:
+        return [geometry]
+    if hasattr(geometry, "geoms"):
+        return [p for g in geometry.geoms for p in _parts(g, kind)]
+    return []
+
+
+def _layer_mask(explorer, layer: str, patch_box: tuple, canvas: tuple[int, int]) -> np.ndarray:
+    """One layer drawn as the devkit's map_geom_to_mask draws it (same transform,
+    cv2.fillPoly of rounded polygon rings, cv2.polylines of width 2 for lines),
+    but tolerant of clipped geometry that degenerates into lines or collections
+    (devkit gotcha: a polygon touching the patch edge, a line leaving and re-entering)."""
+    import cv2
+    from shapely import affinity
+    from shapely.geometry import box
+
+    height, width = patch_box[2], patch_box[3]
+    patch = box(-width / 2.0, -height / 2.0, width / 2.0, height / 2.0)
+    sx, sy = canvas[1] / width, canvas[0] / height
+    mask = np.zeros(canvas, np.uint8)
+    polygonal = layer in explorer.map_api.non_geometric_polygon_layers
+    for _, geoms in explorer.get_map_geom(patch_box, 0.0, [layer]):
+        for geom in geoms:
+            local = geom.intersection(patch)
+            if local.is_empty:
+                continue
+            local = affinity.affine_transform(local, [1.0, 0.0, 0.0, 1.0, width / 2.0, height / 2.0])
+            local = affinity.scale(local, xfact=sx, yfact=sy, origin=(0, 0))
+            if polygonal:
+                polys = _parts(local, "Polygon")
+                rings = [np.array(p.exterior.coords).round().astype(np.int32) for p in polys]
+                holes = [np.array(h.coords).round().astype(np.int32) for p in polys for h in p.interiors]
+                if rings:
+                    cv2.fillPoly(mask, rings, 1)
+                if holes:
+                    cv2.fillPoly(mask, holes, 0)
+            else:
+                for line in _parts(local, "LineString"):
+                    cv2.polylines(mask, [np.asarray(line.coords, np.int32).reshape(-1, 2)], False, 1, 2)
+    return mask
+
+
+def rasterise_scene(nusc_map, box_min: np.ndarray, box_max: np.ndarray, resolution: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Vehicle and pedestrian rasters [3, X, Y] uint8 (0/255) of the global box
+    [box_min, box_max] (m) from the devkit explorer's geometry (works on custom
+    maps, where ``get_map_mask`` refuses unknown map names)."""
+    size = box_max - box_min  # [2] x (east), y (north) extent in m
+    patch_box = (box_min[0] + 0.5 * size[0], box_min[1] + 0.5 * size[1], size[1], size[0])
+    canvas = (int(round(resolution * size[1])), int(round(resolution * size[0])))  # rows = y, cols = x
+    masks = [_layer_mask(nusc_map.explorer, layer, patch_box, canvas) for layer in MAP_LAYERS]
+    layers = (np.stack(masks) > 0).astype(np.uint8) * 255  # [7, rows(y), cols(x)]
+    layers = np.ascontiguousarray(layers.swapaxes(1, 2))  # [7, X, Y]
+    road = layers[:3].max(axis=0)
+    vehicle = np.stack([road, layers[3], layers[4]])
+    pedestrian = np.stack([layers[6], layers[5], road])
+    return vehicle, pedestrian
+
+
+@dataclass
+class MapAtlas:
+    """All rasters of one node type in one flat buffer, for per-example gathers.
+
+    ``pixels`` [P, C] uint8 (channels last, so one gather brings all channels);
+    map k occupies rows ``offset[k] : offset[k] + X_k * Y_k`` (row-major over
+    X, Y); maps without a raster have size 0.
+    """
+
+    pixels: torch.Tensor  # [P, C] uint8
+    offset: torch.Tensor  # [K] long
+    size_x: torch.Tensor  # [K] long
+    size_y: torch.Tensor  # [K] long
+
+    @classmethod
+    def from_rasters(cls, rasters: list, channels: int = 3) -> "MapAtlas":
+        sizes = [(0, 0) if r is None else r.shape[1:] for r in rasters]
+        flat = [np.zeros((0, channels), np.uint8) if r is None else r.reshape(r.shape[0], -1).T for r in rasters]
+        lengths = np.array([f.shape[0] for f in flat], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(flat) else np.zeros(0, np.int64)
+        pixels = np.concatenate(flat, axis=0) if flat else np.zeros((0, channels), np.uint8)  # [P, C]
+        return cls(torch.from_numpy(np.ascontiguousarray(pixels)), torch.as_tensor(offsets),
+                   torch.as_tensor([s[0] for s in sizes], dtype=torch.long),
+                   torch.as_tensor([s[1] for s in sizes], dtype=torch.long))
+
+
+def patch_grid(centre_px: torch.Tensor, heading: torch.Tensor, patch: tuple[int, int, int, int]) -> torch.Tensor:
+    """Sampling points [B, R, S, 2] (raster pixel coordinates, float) of rotated
+    patches, built with ``affine_grid``: R = behind + ahead rows, S = 2 * lateral."""
+    lat_neg, behind, lat_pos, ahead = patch
+    rows, cols = behind + ahead, lat_neg + lat_pos
+    batch = centre_px.shape[0]
+    cos, sin = torch.cos(heading), torch.sin(heading)
+    # affine_grid (align_corners=True) gives u in [-1, 1] over the S columns and
+    # v over the R rows; map (u, v) to the (forward, left) pixel offset, then rotate.
+    fwd_scale, fwd_shift = (rows - 1) / 2.0, (rows - 1) / 2.0 - behind
+    lat_scale, lat_shift = (cols - 1) / 2.0, (cols - 1) / 2.0 - lat_neg
+    theta = torch.zeros(batch, 2, 3, dtype=torch.float64)
+    # output (px_x, px_y) = centre + R @ [fwd, lat]; fwd = fwd_scale v + fwd_shift, lat = lat_scale u + lat_shift
+    theta[:, 0, 0] = -sin * lat_scale
+    theta[:, 0, 1] = cos * fwd_scale
+    theta[:, 0, 2] = centre_px[:, 0] + cos * fwd_shift - sin * lat_shift
+    theta[:, 1, 0] = cos * lat_scale
+    theta[:, 1, 1] = sin * fwd_scale
+    theta[:, 1, 2] = centre_px[:, 1] + sin * fwd_shift + cos * lat_shift
+    return F.affine_grid(theta, [batch, 1, rows, cols], align_corners=True)  # [B, R, S, 2]
+
+
+def crop_patches(atlas: MapAtlas, map_index: torch.Tensor, centre_px: torch.Tensor, heading: torch.Tensor,
+                 patch: tuple[int, int, int, int]) -> torch.Tensor:
+    """Rotated patches [B, C, R, S] float in [0, 1] around ``centre_px`` [B, 2]
+    (pixels of map ``map_index`` [B]) with ``heading`` [B] (rad, CCW from +x).
+
+    One gather cuts an axis-aligned window around each rotated patch (any
+    rotation fits), then ``grid_sample`` interpolates bilinearly inside it."""
+    lat_neg, behind, lat_pos, ahead = patch
+    rows, cols = behind + ahead, lat_neg + lat_pos
+    device = atlas.pixels.device
+    centre_px, heading = centre_px.double().to(device), heading.double().to(device)
+    batch = centre_px.shape[0]
+    points = patch_grid(centre_px, heading, patch)  # [B, R, S, 2] raster pixels
+    # window of side W around the patch's middle: half-diagonal + 1 px for the bilinear neighbour
+    side = int(math.ceil(math.hypot(rows, cols))) + 4
+    mid_fwd, mid_lat = (rows - 1) / 2.0 - behind, (cols - 1) / 2.0 - lat_neg
+    cos, sin = torch.cos(heading), torch.sin(heading)
+    mid = centre_px + torch.stack([cos * mid_fwd - sin * mid_lat, sin * mid_fwd + cos * mid_lat], dim=-1)  # [B, 2]
+    origin = torch.floor(mid).long() - side // 2  # [B, 2] window's first pixel
+    span = torch.arange(side, device=device)
+    wx = origin[:, :1] + span  # [B, W] raster x of window rows
+    wy = origin[:, 1:] + span  # [B, W] raster y of window columns
+    size_x = atlas.size_x[map_index].view(batch, 1)
+    size_y = atlas.size_y[map_index].view(batch, 1)
+    in_x, in_y = (wx >= 0) & (wx < size_x), (wy >= 0) & (wy < size_y)  # [B, W]
+    flat = atlas.offset[map_index].view(batch, 1, 1) + wx[:, :, None] * size_y[:, :, None] + wy[:, None, :]
+    # Rasters extend 50 m beyond every agent, so windows usually lie inside: skip the mask then.
+    all_inside = bool(in_x.all() and in_y.all())
+    if not all_inside:
+        inside = in_x[:, :, None] & in_y[:, None, :]  # [B, W, W]
+        flat = torch.where(inside, flat, 0)
+    window = atlas.pixels.index_select(0, flat.view(-1)).view(batch, side, side, -1)  # [B, W, W, C]
+    if not all_inside:
+        window = window * inside[..., None]
+    window = window.permute(0, 3, 1, 2).float()  # [B, C, W, W]
+    local = (points - origin[:, None, None, :].double()) * (2.0 / (side - 1)) - 1.0  # [B, R, S, 2] (x, y)
+    grid = local.flip(-1).float()  # grid_sample wants (column = y, row = x)
+    out = F.grid_sample(window, grid, mode="bilinear", padding_mode="zeros", align_corners=True)  # [B, C, R, S]
+    return out / 255.0

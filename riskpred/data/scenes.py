@@ -1,0 +1,111 @@
+"""Scene arrays: one scene's agents x time states, raw positions, metadata, map
+rasters and the flat road-user table used by the risk heatmap; npz save/load.
+
+Frames: ``state`` and ``map_*`` are in the scene frame = global frame minus
+``origin`` (metres); ``pos_raw`` and ``risk_xy`` are in the global frame.
+Absent (agent, frame) cells of ``state``/``pos_raw`` are NaN.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+# risk_role values
+ROLE_OTHER, ROLE_MOVING_VEHICLE, ROLE_VRU = 0, 1, 2
+
+
+@dataclass
+class SceneArrays:
+    name: str
+    map_name: str  # nuScenes log location; "" without a map
+    dt: float  # s
+    origin: np.ndarray  # [2] global position of the scene frame's origin (m)
+    agent_id: np.ndarray  # [A] str (instance token, "ego", or track id)
+    agent_type: np.ndarray  # [A] int8, riskpred.data.config.NODE_TYPE_IDS
+    is_robot: np.ndarray  # [A] bool
+    first_frame: np.ndarray  # [A] int, inclusive
+    last_frame: np.ndarray  # [A] int, inclusive
+    stationary: np.ndarray  # [A] bool: vehicle frozen by the stationary rule
+    curvature: np.ndarray  # [A] path length / chord - 1 of the smoothed track (0 if none)
+    track_length: np.ndarray  # [A] m, path length of the smoothed track
+    size: np.ndarray  # [A, 3] length, width, height (m)
+    state: np.ndarray  # [A, T, 8] float32 scene frame; PEDESTRIAN rows use dims 0..5
+    pos_raw: np.ndarray  # [A, T, 2] float64 global, unsmoothed
+    risk_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # [M]
+    risk_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # [M, 2] global, raw
+    risk_role: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # [M]
+    map_resolution: float = 0.0  # px per metre
+    map_vehicle: Optional[np.ndarray] = None  # [3, X, Y] uint8 0/255, x index first
+    map_pedestrian: Optional[np.ndarray] = None  # [3, X, Y] uint8
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.state.shape[1])
+
+    @property
+    def num_agents(self) -> int:
+        return int(self.state.shape[0])
+
+    def map_for(self, node_type: str) -> Optional[np.ndarray]:
+        return {"VEHICLE": self.map_vehicle, "PEDESTRIAN": self.map_pedestrian}[node_type]
+
+
+_SCALARS = ("name", "map_name", "dt", "map_resolution")
+_OPTIONAL = ("map_vehicle", "map_pedestrian")
+
+
+def save_scene(scene: SceneArrays, path: str | os.PathLike) -> None:
+    """Write ``scene`` as a compressed npz (no pickles), atomically (temp file, then rename)."""
+    path = Path(path)
+    arrays = {"schema_version": np.array(SCHEMA_VERSION)}
+    for f in fields(scene):
+        value = getattr(scene, f.name)
+        if f.name in _SCALARS:
+            arrays[f.name] = np.array(value)
+        elif value is not None:
+            arrays[f.name] = np.asarray(value)
+    if arrays["agent_id"].dtype == object:
+        arrays["agent_id"] = arrays["agent_id"].astype(str)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez_compressed(handle, **arrays)  # the binary map rasters shrink ~50x
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_scene(path: str | os.PathLike) -> SceneArrays:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: scene file not found")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as error:
+        raise ValueError(f"{path}: not a readable scene npz ({error})") from None
+    with data:
+        version = int(data["schema_version"]) if "schema_version" in data else -1
+        if version != SCHEMA_VERSION:
+            raise ValueError(f"{path}: scene schema version {version}, expected {SCHEMA_VERSION}; re-run preprocess")
+        kwargs = {}
+        for f in fields(SceneArrays):
+            if f.name not in data:
+                if f.name in _OPTIONAL:
+                    continue
+                raise ValueError(f"{path}: field {f.name!r} missing")
+            value = data[f.name]
+            if f.name in ("name", "map_name"):
+                value = str(value)
+            elif f.name in ("dt", "map_resolution"):
+                value = float(value)
+            kwargs[f.name] = value
+    return SceneArrays(**kwargs)

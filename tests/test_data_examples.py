@@ -1,0 +1,206 @@
+"""Batch builder: standardisation, neighbours per radius, edge values, map patches, augmentation."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from riskpred.data.config import NODE_TYPE_IDS, DataConfig
+from riskpred.data.examples import ExampleBuilder, ExampleIndex, frequency_multipliers, iterate_batches
+from riskpred.data.maps import MapAtlas, crop_patches
+from riskpred.data.scenes import SceneArrays
+from riskpred.data.smoothing import track_states
+
+T = 12
+
+
+def make_scene(tracks, types, name="s", map_raster=None, robot=None) -> SceneArrays:
+    """tracks: list of (first_frame, [n, 2] scene-frame positions); no smoothing."""
+    num = len(tracks)
+    xy = np.full((num, T, 2), np.nan)
+    first = np.array([f for f, _ in tracks])
+    last = np.array([f + len(p) - 1 for f, p in tracks])
+    for a, (f, p) in enumerate(tracks):
+        xy[a, f:f + len(p)] = p
+    is_vehicle = np.array([t == "VEHICLE" for t in types])
+    heading = np.where(np.isnan(xy[..., 0]), np.nan, 0.0)
+    state, stationary, curvature, length = track_states(xy, heading, first, last, is_vehicle,
+                                                        np.zeros(num, bool), 0.5)
+    return SceneArrays(
+        name=name, map_name="m", dt=0.5, origin=np.zeros(2), agent_id=np.array([str(i) for i in range(num)]),
+        agent_type=np.array([NODE_TYPE_IDS[t] for t in types], np.int8),
+        is_robot=np.zeros(num, bool) if robot is None else robot, first_frame=first, last_frame=last,
+        stationary=stationary, curvature=curvature, track_length=length, size=np.zeros((num, 3)),
+        state=state, pos_raw=xy + 1000.0, map_resolution=3.0,
+        map_vehicle=map_raster, map_pedestrian=map_raster)
+
+
+def line(x0, y0, vx, vy, n=T):
+    return np.array([x0, y0]) + np.arange(n)[:, None] * 0.5 * np.array([vx, vy])
+
+
+def example(builder, scene=0, t=8, agent=0):
+    g = builder.agent_offset[scene] + agent
+    return ExampleIndex(np.array([scene]), np.array([t]), np.array([agent]), np.array([g]))
+
+
+def test_history_standardised_relative_to_current_position():
+    scene = make_scene([(2, line(100, 100, 2, 1, 10)), (0, line(200, 200, 0, 0))], ["PEDESTRIAN", "PEDESTRIAN"])
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    b = ExampleBuilder([scene], "PEDESTRIAN", cfg).build(example(ExampleBuilder([scene], "PEDESTRIAN", cfg), t=6))
+    assert b.first_history_index.tolist() == [4]  # 4 observed steps before t=6 out of H=8
+    cur = torch.tensor([100 + 4 * 1.0, 100 + 4 * 0.5])
+    torch.testing.assert_close(b.hist[0, -1, :2], cur)
+    expected = (b.hist[0, 4:, :2] - cur) / 10.0  # position std = PED-PED radius
+    torch.testing.assert_close(b.hist_st[0, 4:, :2], expected)
+    torch.testing.assert_close(b.hist_st[0, -1, :2], torch.zeros(2))
+    torch.testing.assert_close(b.hist_st[0, 4:, 2:4], b.hist[0, 4:, 2:4] / 2.0)  # velocity std 2, mean 0
+    assert (b.hist_st[0, :4] == 0).all() and (b.hist[0, :4] == 0).all()
+    assert b.fut_len.tolist() == [5]  # track ends at t=11
+    torch.testing.assert_close(b.fut_st[0, :5], (b.fut[0, :5] - cur) / 1.0)
+    assert (b.fut_st[0, 5:] == 0).all()
+    torch.testing.assert_close(b.pos_raw[0], cur + 1000.0)
+    assert b.max_hist_speed[0] == pytest.approx(math.hypot(2, 1), rel=1e-5)
+    assert b.path_length[0] == pytest.approx(9 * 0.5 * math.hypot(2, 1), rel=1e-5)  # frames 2..11
+
+
+@pytest.mark.parametrize("ego_type,other,radius", [
+    ("PEDESTRIAN", "PEDESTRIAN", 10.0), ("PEDESTRIAN", "VEHICLE", 20.0),
+    ("VEHICLE", "PEDESTRIAN", 20.0), ("VEHICLE", "VEHICLE", 30.0)])
+def test_neighbour_just_inside_and_outside_radius(ego_type, other, radius):
+    tracks = [(0, line(100, 100, 0, 0)), (0, line(100 + radius - 0.01, 100, 0, 0)),
+              (0, line(100, 100 - radius - 0.01, 0, 0))]
+    scene = make_scene(tracks, [ego_type, other, other])
+    cfg = DataConfig(map_node_types=())
+    builder = ExampleBuilder([scene], ego_type, cfg)
+    b = builder.build(example(builder, t=8))
+    edge = f"{ego_type}->{other}"
+    assert b.neigh_mask[edge].shape == (1, 1) and b.neigh_mask[edge].all()
+    assert b.neigh_edge_value[edge].tolist() == [[1.0]]
+    nb = b.neigh_hist_st[edge][0, 0, -1]
+    assert nb[0].item() == pytest.approx((radius - 0.01) / radius, rel=1e-5)  # relative, scaled by the edge radius
+
+
+def test_dynamic_edge_values_ramp_up_and_drop():
+    # neighbour enters the 10 m radius at t=4, leaves at t=10
+    far, near = np.array([150.0, 100.0]), np.array([105.0, 100.0])
+    nb = np.array([far if (t < 4 or t >= 10) else near for t in range(T)])
+    scene = make_scene([(0, line(100, 100, 0, 0)), (0, nb)], ["PEDESTRIAN", "PEDESTRIAN"])
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
+    values = []
+    for t in range(3, 11):
+        b = builder.build(example(builder, t=t))
+        v = b.neigh_edge_value["PEDESTRIAN->PEDESTRIAN"]
+        values.append(float(v[0, 0]) if v.shape[1] else 0.0)
+    assert values == [0.0, 0.25, 0.75, 1.0, 1.0, 1.0, 1.0, 0.0]
+
+
+def test_absent_neighbour_history_zero_padded_before_standardising():
+    scene = make_scene([(0, line(100, 100, 1, 0)), (6, line(103, 100, 1, 0, 6))], ["PEDESTRIAN"] * 2)
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
+    b = builder.build(example(builder, t=8))
+    nb = b.neigh_hist_st["PEDESTRIAN->PEDESTRIAN"][0, 0]  # [H+1, D]
+    cur = b.hist[0, -1]
+    torch.testing.assert_close(nb[0, :2], -cur[:2] / 10.0)  # (0 - current) / radius
+    torch.testing.assert_close(nb[0, 2:4], -cur[2:4] / 2.0)
+
+
+def test_rotated_map_patch_against_hand_rotation():
+    rng = np.random.default_rng(0)
+    raster = rng.integers(0, 256, (3, 400, 420), dtype=np.uint8)
+    atlas = MapAtlas.from_rasters([raster])
+    centre = torch.tensor([[200.0, 210.0]] * 4, dtype=torch.float64)
+    heading = torch.tensor([0.0, math.pi / 2, math.pi, -math.pi / 2], dtype=torch.float64)
+    patch = crop_patches(atlas, torch.zeros(4, dtype=torch.long), centre, heading, (50, 10, 50, 90))
+    assert patch.shape == (4, 3, 100, 100)
+    r = np.arange(100)[:, None] - 10  # forward offset (px)
+    s = np.arange(100)[None, :] - 50  # leftward offset (px)
+    cx, cy = 200, 210
+    hand = [raster[:, cx + r, cy + s], raster[:, cx - s, cy + r], raster[:, cx - r, cy - s], raster[:, cx + s, cy - r]]
+    for k in range(4):
+        torch.testing.assert_close(patch[k], torch.from_numpy(hand[k]).float() / 255.0, atol=1e-4, rtol=0)
+
+
+def test_map_patch_gather_equals_grid_sample_and_handles_several_maps():
+    rng = np.random.default_rng(1)
+    maps = [rng.integers(0, 256, (3, 300, 280), dtype=np.uint8), rng.integers(0, 256, (3, 250, 330), dtype=np.uint8)]
+    atlas = MapAtlas.from_rasters(maps)
+    centre = torch.tensor([[150.0, 140.0], [20.0, 300.0]], dtype=torch.float64)
+    heading = torch.tensor([0.4, -2.0], dtype=torch.float64)
+    patch = crop_patches(atlas, torch.tensor([0, 1]), centre, heading, (50, 10, 50, 90))
+    from riskpred.data.maps import patch_grid
+    grid = patch_grid(centre, heading, (50, 10, 50, 90))
+    for k, raster in enumerate(maps):
+        img = torch.from_numpy(raster).float()[None] / 255.0  # [1, C, X, Y]
+        size = torch.tensor([raster.shape[2] - 1, raster.shape[1] - 1], dtype=torch.float64)
+        norm = (grid[k:k + 1].flip(-1) / size) * 2 - 1  # grid_sample wants (col=y, row=x) in [-1, 1]
+        ref = F.grid_sample(img, norm.float(), mode="bilinear", padding_mode="zeros", align_corners=True)
+        torch.testing.assert_close(patch[k], ref[0], atol=2e-3, rtol=0)
+
+
+def test_vehicle_batch_map_patch_uses_unrotated_pose():
+    raster = np.zeros((3, 600, 600), np.uint8)
+    raster[0, 330:, :] = 255  # x >= 110 m is road
+    scene = make_scene([(0, line(100, 100, 2, 0)), (0, line(120, 100, 2, 0))], ["VEHICLE", "VEHICLE"],
+                       map_raster=raster)
+    cfg = DataConfig(node_types=("VEHICLE",))
+    builder = ExampleBuilder([scene], "VEHICLE", cfg)
+    plain = builder.build(example(builder, t=8))  # agent at x = 108 m = pixel 324, heading +x
+    turned = builder.build(example(builder, t=8), rotation_deg=np.array([90.0]))
+    torch.testing.assert_close(plain.map_patch, turned.map_patch)
+    road = plain.map_patch[0, 0]  # rows = raster x - 314 px
+    assert road[:16].abs().max() < 1e-4 and (road[16:] - 1).abs().max() < 1e-4
+    # augmentation rotates states but keeps relative geometry
+    torch.testing.assert_close(turned.hist_st[0, :, 0], -plain.hist_st[0, :, 1], atol=1e-5, rtol=0)
+    torch.testing.assert_close(turned.hist_st[0, :, 1], plain.hist_st[0, :, 0], atol=1e-5, rtol=0)
+    torch.testing.assert_close(turned.fut_st[0, :, 1], plain.fut_st[0, :, 0], atol=1e-5, rtol=0)
+    heading = turned.hist[0, -1, 6]
+    assert heading.item() == pytest.approx(math.pi / 2, abs=1e-6)
+    nb_plain = plain.neigh_hist_st["VEHICLE->VEHICLE"][0, 0, -1, :2]
+    nb_turn = turned.neigh_hist_st["VEHICLE->VEHICLE"][0, 0, -1, :2]
+    torch.testing.assert_close(nb_turn.norm(), nb_plain.norm())
+    assert turned.rotation_deg.tolist() == [90.0]
+
+
+def test_index_counts_and_iterator_covers_each_example_once():
+    scene = make_scene([(0, line(0, 0, 1, 0)), (3, line(0, 5, 1, 0, 9)), (0, line(0, 9, 1, 0, 3))],
+                       ["PEDESTRIAN"] * 3)
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
+    index = builder.index()
+    # agent 0: t in [1, 5]; agent 1: t in [4, 5]; agent 2: too short
+    assert sorted(zip(index.agent_index.tolist(), index.timestep.tolist())) == \
+        [(0, 1), (0, 2), (0, 3), (0, 4), (0, 5), (1, 4), (1, 5)]
+    seen = []
+    for batch in iterate_batches([scene], "PEDESTRIAN", cfg, batch_size=3, shuffle=True, seed=3, augment=True):
+        assert batch.size <= 3
+        seen += list(zip(batch.agent_index.tolist(), batch.timestep.tolist()))
+        assert all(float(a) % 15 == 0 for a in batch.rotation_deg)
+    assert sorted(seen) == sorted(zip(index.agent_index.tolist(), index.timestep.tolist()))
+
+
+def test_frequency_multiplier_for_curvy_vehicles():
+    arc = np.stack([10 * np.cos(np.linspace(0, 2.5, T)), 10 * np.sin(np.linspace(0, 2.5, T))], -1) + 50
+    scene = make_scene([(0, line(0, 0, 5, 0)), (0, arc)], ["VEHICLE", "VEHICLE"])
+    scene.curvature[:], scene.track_length[:] = [0.0, 0.5], [27.5, 25.0]
+    mult = frequency_multipliers([scene], DataConfig())[0]
+    assert mult.tolist() == [1, 3 * (2 // 1)]
+    builder = ExampleBuilder([scene], "VEHICLE", DataConfig(map_node_types=()))
+    assert len(builder.index(frequency_multiplier=True)) == len(builder.index()) // 2 * 7
+
+
+def test_prefetch_gives_the_same_batches():
+    scene = make_scene([(0, line(0, 0, 1, 0)), (0, line(0, 3, 1, 0)), (2, line(3, 0, 0, 1, 10))], ["PEDESTRIAN"] * 3)
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    kwargs = dict(batch_size=4, shuffle=True, seed=5, augment=True)
+    plain = list(iterate_batches([scene], "PEDESTRIAN", cfg, **kwargs))
+    ahead = list(iterate_batches([scene], "PEDESTRIAN", cfg, prefetch=2, **kwargs))
+    assert len(plain) == len(ahead) > 1
+    for a, b in zip(plain, ahead):
+        torch.testing.assert_close(a.hist_st, b.hist_st)
+        torch.testing.assert_close(a.rotation_deg, b.rotation_deg)
