@@ -70,13 +70,14 @@ def downtown() -> LocationConfig:
         signalised=((1, 2), (2, 2), (3, 2), (1, 1), (3, 3), (2, 4)),
         hotspots=(Hotspot(1, 2, 10.0), Hotspot(3, 3, 1.0)),
         vehicles_per_hour=1400.0, pedestrians_per_hour=2200.0,
-        background_ped_share=0.03, bicycle_share=0.012, truck_share=0.06, bus_share=0.03,
-        parked_occupancy=0.025, parking_on_main=False, trip_via_edges=1, logs=14,
+        background_ped_share=0.03, bicycle_share=0.006, truck_share=0.06, bus_share=0.03,
+        parked_occupancy=0.05, parking_on_main=False, trip_via_edges=1, logs=14,
     )
 
 
 def arterial() -> LocationConfig:
-    """A 60 km/h corridor (2 lanes each way, sidewalks) with 40 km/h side streets."""
+    """A 60 km/h corridor (2 lanes each way, sidewalks), four signals and one unsignalised
+    crosswalk, dead-end 40 km/h side streets with parking; a bus stop at (3, 1)."""
     return LocationConfig(
         name="sumo-arterial", layout="arterial", cols=7, rows=3,
         spacing_x_m=170.0, spacing_y_m=110.0,
@@ -85,7 +86,7 @@ def arterial() -> LocationConfig:
         hotspots=(Hotspot(3, 1, 10.0), Hotspot(1, 1, 2.0)),
         vehicles_per_hour=1400.0, pedestrians_per_hour=1300.0,
         background_ped_share=0.03, bicycle_share=0.005, truck_share=0.08, bus_share=0.03,
-        parked_occupancy=0.05, parking_on_main=False, through_share=0.35, trip_via_edges=1, logs=8,
+        parked_occupancy=0.08, parking_on_main=False, through_share=0.35, trip_via_edges=1, logs=8,
     )
 
 

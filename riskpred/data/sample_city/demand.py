@@ -33,8 +33,10 @@ PARKING_SLOT_M = 6.5
 HOTSPOT_REACH_M = 15.0  # hotspot walks start and end this close to the junction
 EGO_LEGS = 14  # via edges drawn per ego trip (even legs at a hotspot junction)
 EGO_NEIGHBOURHOOD_M = 90.0  # odd legs: an edge this close to a hotspot
+EGO_STOP_S = 15.0  # the ego's halt at the hotspot (shorter than a scene: every scene has driving)
+EGO_STOP_BEFORE_M = 25.0  # where it halts: this far before the junction
 FILL_S = 90.0  # initial vehicle fill, in seconds of the location's flow
-WAIT_ZONE_M = (8.0, 14.0)  # the waiting area, metres before the junction
+WAIT_ZONE_M = (6.0, 18.0)  # the waiting area, metres before the junction
 WAIT_S = (30.0, 90.0)  # waiting time range
 
 
@@ -68,16 +70,16 @@ def _pos_near(edge, junction: str, rng: np.random.Generator) -> float:
 
 def _walk(pid: str, depart: float, ptype: str, a, pa: float, b, pb: float,
           wait: tuple | None = None) -> tuple[float, str]:
-    """A person walking from (edge a, pos pa) to (edge b, pos pb), optionally waiting
-    ``wait = (edge, pos, seconds)`` at a stop (bus stop, station entrance) on the way."""
+    """A person walking from (edge a, pos pa) to (edge b, pos pb); or, with
+    ``wait = (edge, pos, seconds)``, walking to a stop (bus stop, station entrance),
+    waiting there and boarding (leaving the simulation)."""
     head = f'  <person id="{pid}" depart="{depart:.2f}" type="{ptype}" departPos="{pa:.2f}">'
     if wait is None:
         return depart, head + f'<walk from="{a.getID()}" to="{b.getID()}" arrivalPos="{pb:.2f}"/></person>\n'
     we, wp, ws = wait
     lane = we.getLanes()[0].getID()  # the sidewalk
     return depart, (head + f'<walk from="{a.getID()}" to="{we.getID()}" arrivalPos="{wp:.2f}"/>'
-                    f'<stop lane="{lane}" endPos="{wp:.2f}" duration="{ws:.1f}"/>'
-                    f'<walk from="{we.getID()}" to="{b.getID()}" arrivalPos="{pb:.2f}"/></person>\n')
+                    f'<stop lane="{lane}" endPos="{wp:.2f}" duration="{ws:.1f}"/></person>\n')
 
 
 def _waiting_edge(net, loc: LocationConfig, junction: str):
@@ -116,11 +118,12 @@ def _pedestrians(loc: LocationConfig, net, end_s: float, rng) -> list[tuple[floa
     return out
 
 
-def _trip(vid: str, depart: float, vtype: str, a, b, via: str = "") -> tuple[float, str]:
+def _trip(vid: str, depart: float, vtype: str, a, b, via: str = "", depart_pos: str = "random_free",
+          stop: str = "") -> tuple[float, str]:
     via_attr = f' via="{via}"' if via else ""
-    return depart, (f'  <trip id="{vid}" depart="{depart:.2f}" type="{vtype}" from="{a.getID()}" '
-                    f'to="{b.getID()}"{via_attr} departLane="best" departPos="random_free" '
-                    f'departSpeed="max"/>\n')
+    head = (f'  <trip id="{vid}" depart="{depart:.2f}" type="{vtype}" from="{a.getID()}" '
+            f'to="{b.getID()}"{via_attr} departLane="best" departPos="{depart_pos}" departSpeed="max"')
+    return depart, head + (f">{stop}</trip>\n" if stop else "/>\n")
 
 
 def _corridor_ends(net, loc: LocationConfig):
@@ -178,8 +181,9 @@ def _parked(loc: LocationConfig, net, rng) -> list[tuple[float, str]]:
 
 def _egos(loc: LocationConfig, cfg: SampleCityConfig, net, rng) -> tuple[list, list[str], list[float]]:
     """Ego trips through the town, like a recording drive routed around the busy district:
-    the ego starts at a hotspot junction (picked by weight) and its via-edges alternate
-    between hotspot edges and random edges within EGO_NEIGHBOURHOOD_M of a hotspot."""
+    the ego starts on the approach to a hotspot (picked by weight), halts EGO_STOP_S
+    beside its waiting area (dropping someone off), then its via-edges alternate between
+    hotspot edges and random edges within EGO_NEIGHBOURHOOD_M of a hotspot."""
     edges = _vehicle_edges(net)
     spots = [[e for e in _incident_edges(net, node_id(h.col, h.row)) if e.allows("passenger")]
              for h in loc.hotspots]
@@ -192,7 +196,14 @@ def _egos(loc: LocationConfig, cfg: SampleCityConfig, net, rng) -> tuple[list, l
     out, ids, departs = [], [], []
     for j in range(loc.logs):
         depart = cfg.warmup_s + j * cfg.ego_stagger_s
+        stop = ""
         chain = []
+        if spots:
+            start = _waiting_edge(net, loc, node_id(*_hotspot_cell(loc, rng.choice(len(spots), p=weights / weights.sum()))))
+            lane = next(ln for ln in start.getLanes() if ln.allows("passenger"))
+            stop = (f'<stop lane="{lane.getID()}" endPos="{max(lane.getLength() - EGO_STOP_BEFORE_M, 1.0):.2f}" '
+                    f'duration="{EGO_STOP_S}"/>')
+            chain.append(start)
         for leg in range(EGO_LEGS):
             if spots:
                 k = rng.choice(len(spots), p=weights / weights.sum())
@@ -206,10 +217,14 @@ def _egos(loc: LocationConfig, cfg: SampleCityConfig, net, rng) -> tuple[list, l
             chain.append(nxt)
         vid = f"ego{j}"
         via = " ".join(e.getID() for e in chain[1:-1])
-        out.append(_trip(vid, depart, "ego", chain[0], chain[-1], via))
+        out.append(_trip(vid, depart, "ego", chain[0], chain[-1], via, depart_pos="0", stop=stop))
         ids.append(vid)
         departs.append(depart)
     return out, ids, departs
+
+
+def _hotspot_cell(loc: LocationConfig, k: int) -> tuple[int, int]:
+    return loc.hotspots[k].col, loc.hotspots[k].row
 
 
 def _vtypes_xml() -> str:

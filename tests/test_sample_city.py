@@ -1,0 +1,281 @@
+"""The SUMO sample city: loaded by the real nuscenes-devkit, realistic, deterministic, safe to interrupt."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import json
+import math
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import shapely
+
+from riskpred.commands import sample_city as command
+from riskpred.data.sample_city import SampleCityConfig, build_sample_city
+from riskpred.data.sample_city import export as export_module
+
+REPO = Path(__file__).resolve().parents[1]
+CACHE = REPO / "cache" / "sample_city"
+MAP_LAYERS = ["drivable_area", "road_segment", "road_block", "lane", "ped_crossing", "walkway",
+              "stop_line", "carpark_area", "road_divider", "lane_divider"]
+VEHICLES = ("vehicle.car", "vehicle.truck", "vehicle.bus.rigid")
+PEDESTRIANS = ("human.pedestrian.adult", "human.pedestrian.child")
+
+
+def tiny_config() -> SampleCityConfig:
+    base = SampleCityConfig()
+    town = dataclasses.replace(base.location("sumo-downtown"), logs=2)
+    return dataclasses.replace(base, locations=("sumo-downtown",), warmup_s=30.0, scenes_per_log=2,
+                               location_overrides=(town,))
+
+
+@pytest.fixture(scope="session")
+def summary() -> dict:
+    return build_sample_city(CACHE, seed=0)
+
+
+@pytest.fixture(scope="session")
+def nusc(summary):
+    from nuscenes.nuscenes import NuScenes
+    return NuScenes(summary["version"], summary["dataroot"], verbose=False)
+
+
+@pytest.fixture(scope="session")
+def ann_table(nusc) -> pd.DataFrame:
+    """Annotations with scene, sample timestamp, category, attribute, position, yaw, size."""
+    anns = pd.DataFrame(nusc.sample_annotation)
+    samples = pd.DataFrame(nusc.sample).set_index("token")
+    xyz = np.array(anns["translation"].tolist())
+    q = np.array(anns["rotation"].tolist())
+    size = np.array(anns["size"].tolist())
+    attr = {a["token"]: a["name"] for a in nusc.attribute}
+    return pd.DataFrame({
+        "sample": anns["sample_token"], "instance": anns["instance_token"],
+        "scene": samples.loc[anns["sample_token"], "scene_token"].to_numpy(),
+        "timestamp": samples.loc[anns["sample_token"], "timestamp"].to_numpy(),
+        "category": anns["category_name"], "attribute": [attr[t[0]] for t in anns["attribute_tokens"]],
+        "x": xyz[:, 0], "y": xyz[:, 1], "yaw": 2 * np.arctan2(q[:, 3], q[:, 0]),
+        "w": size[:, 0], "l": size[:, 1]})
+
+
+def test_devkit_loads_all_tables(nusc, summary):
+    assert len(nusc.scene) >= 60
+    assert {s["name"] for s in nusc.scene} == {f"scene-{9001 + i}" for i in range(len(nusc.scene))}
+    for scene in nusc.scene[:3]:
+        sample = nusc.get("sample", scene["first_sample_token"])
+        assert {"LIDAR_TOP", "CAM_FRONT"} <= set(sample["data"])
+        path, boxes, _ = nusc.get_sample_data(sample["data"]["LIDAR_TOP"])
+        assert path.endswith(".pcd.bin") and len(boxes) > 0
+    splits = json.loads((Path(summary["dataroot"]) / summary["version"] / "splits.json").read_text())
+    names = {s["name"] for s in nusc.scene}
+    assert set(splits) == {"train", "val", "test"} and all(splits.values())
+    assert set(sum(splits.values(), [])) == names and len(sum(splits.values(), [])) == len(names)
+    locations = {log["location"] for log in nusc.log}
+    assert locations == {"sumo-downtown", "sumo-arterial"}
+    assert all(s["nbr_samples"] == 40 for s in nusc.scene)
+
+
+def test_categories_and_attributes_are_nuscenes_names(ann_table):
+    assert set(ann_table["category"]) == {"vehicle.car", "vehicle.truck", "vehicle.bus.rigid", "vehicle.bicycle",
+                                          "human.pedestrian.adult", "human.pedestrian.child"}
+    assert {"vehicle.moving", "vehicle.stopped", "vehicle.parked", "pedestrian.moving", "pedestrian.standing",
+            "cycle.with_rider"} == set(ann_table["attribute"])
+
+
+def test_map_layers_non_empty_through_explorer(summary):
+    from nuscenes.map_expansion import map_api
+    from nuscenes.map_expansion.map_api import NuScenesMap
+    # A signalised junction of each town, patch edges offset from the round network coordinates.
+    for location, centre in (("sumo-downtown", (210.3, 300.7)), ("sumo-arterial", (610.3, 210.7))):
+        if location not in map_api.locations:
+            map_api.locations.append(location)
+        nmap = NuScenesMap(summary["dataroot"], location)
+        box = (centre[0], centre[1], 80.3, 80.7)
+        geom = nmap.explorer.get_map_geom(box, 0.0, MAP_LAYERS)
+        masks = nmap.explorer.map_geom_to_mask(geom, (0, 0, 80.3, 80.7), (803, 807))
+        assert masks.shape == (len(MAP_LAYERS), 803, 807)
+        empty = [layer for layer, mask in zip(MAP_LAYERS, masks) if mask.sum() == 0]
+        assert not empty, f"{location}: empty layers {empty}"
+        lane = nmap.get_closest_lane(centre[0] + 30.0, centre[1] - 1.5, radius=5)
+        assert lane and nmap.get_outgoing_lane_ids(lane)
+        assert len(nmap.discretize_lanes([lane], 1.0)[lane]) > 5
+
+
+def test_semantic_prior_png_matches_drivable_area(nusc, summary):
+    import cv2
+    for record in nusc.map:
+        png = cv2.imread(str(Path(summary["dataroot"]) / record["filename"]), cv2.IMREAD_GRAYSCALE)
+        assert png is not None and set(np.unique(png)) == {0, 255}
+    ego = nusc.ego_pose[0]
+    log = nusc.get("log", nusc.get("scene", nusc.get("sample", nusc.sample_data[0]["sample_token"])["scene_token"])["log_token"])
+    mask = nusc.get("map", log["map_token"])["mask"]
+    # the ego drives on drivable area: the mask pixel under it is set
+    assert mask.is_on_mask(ego["translation"][0], ego["translation"][1])[0]
+
+
+def test_predict_helper_past_and_future(nusc):
+    from nuscenes.prediction import PredictHelper
+    helper = PredictHelper(nusc)
+    instance = max(nusc.instance, key=lambda i: i["nbr_annotations"])
+    ann = nusc.get("sample_annotation", instance["first_annotation_token"])
+    for _ in range(6):
+        ann = nusc.get("sample_annotation", ann["next"])
+    past = helper.get_past_for_agent(instance["token"], ann["sample_token"], 3, in_agent_frame=False)
+    future = helper.get_future_for_agent(instance["token"], ann["sample_token"], 3, in_agent_frame=False)
+    assert past.shape == (6, 2) and future.shape == (6, 2)
+    assert np.allclose(past[0], nusc.get("sample_annotation", ann["prev"])["translation"][:2])
+
+
+def test_box_yaw_follows_the_motion(ann_table):
+    # Moving vehicles' yaw agrees with their displacement direction (fcd angle conversion).
+    veh = ann_table[ann_table["attribute"] == "vehicle.moving"].sort_values(["instance", "timestamp"])
+    dx = veh.groupby("instance")["x"].diff().to_numpy()
+    dy = veh.groupby("instance")["y"].diff().to_numpy()
+    step = np.hypot(dx, dy)
+    ok = step > 2.0
+    heading = np.arctan2(dy[ok], dx[ok])
+    err = np.abs(np.angle(np.exp(1j * (heading - veh["yaw"].to_numpy()[ok]))))
+    assert np.median(err) < 0.1
+
+
+def test_realism_figures(ann_table, summary):
+    veh = ann_table[ann_table["category"].isin(VEHICLES)].sort_values(["instance", "timestamp"])
+    assert len(veh) >= 20_000
+    assert ann_table["category"].isin(PEDESTRIANS).sum() >= 10_000
+    step = np.hypot(veh.groupby("instance")["x"].diff(), veh.groupby("instance")["y"].diff()).fillna(0.0)
+    path = step.groupby(veh["instance"]).sum()
+    stationary = float((path < 1.0).mean())
+    assert 0.15 <= stationary <= 0.35, stationary
+    assert (veh["attribute"] == "vehicle.parked").any()
+    assert math.isclose(stationary, summary["realism"]["stationary_vehicle_share"], abs_tol=1e-9)
+    high = summary["realism"]["high_speed_vehicle_share"]
+    assert 0.03 <= high <= 0.15, high
+    for location, fig in summary["realism_by_location"].items():
+        assert fig["interaction_top5pct_bin_share"] >= 0.40, (location, fig)
+        assert fig["peds_in_front_of_moving_vehicles"] > 0
+
+
+def _drivable_bounds(dataroot: str, location: str) -> tuple[float, float, float, float]:
+    data = json.loads((Path(dataroot) / "maps" / "expansion" / f"{location}.json").read_text())
+    nodes = {n["token"]: (n["x"], n["y"]) for n in data["node"]}
+    polygons = {p["token"]: p for p in data["polygon"]}
+    xy = np.array([nodes[t] for da in data["drivable_area"] for pt in da["polygon_tokens"]
+                   for t in polygons[pt]["exterior_node_tokens"]])
+    return xy[:, 0].min(), xy[:, 1].min(), xy[:, 0].max(), xy[:, 1].max()
+
+
+def test_closest_interactions_concentrate(nusc, ann_table, summary):
+    """Recomputed from the exported tables: per sample the closest (moving vehicle, VRU)
+    pair counts at the VRU; the top 5% of non-empty bins of a 100 x 100 grid hold >= 40%."""
+    location_of_scene = {s["token"]: nusc.get("log", s["log_token"])["location"] for s in nusc.scene}
+    anns = ann_table.assign(location=ann_table["scene"].map(location_of_scene)).sort_values(["instance", "timestamp"])
+    step = np.hypot(anns.groupby("instance")["x"].diff(), anns.groupby("instance")["y"].diff()).fillna(0.0)
+    path = step.groupby(anns["instance"]).sum()
+    moving = anns["category"].isin(VEHICLES) & anns["instance"].map(path >= 1.0)
+    vru = anns["category"].isin(PEDESTRIANS + ("vehicle.bicycle",))
+    pairs = anns.loc[moving, ["sample", "x", "y"]].merge(anns.loc[vru, ["sample", "x", "y", "location"]],
+                                                         on="sample", suffixes=("_v", "_u"))
+    pairs["d"] = np.hypot(pairs["x_v"] - pairs["x_u"], pairs["y_v"] - pairs["y_u"])
+    best = pairs.loc[pairs.groupby("sample")["d"].idxmin()]
+    assert set(best["location"]) == set(summary["realism_by_location"])
+    for location, group in best.groupby("location"):
+        x0, y0, x1, y1 = _drivable_bounds(summary["dataroot"], location)
+        counts, _, _ = np.histogram2d(group["x_u"], group["y_u"], bins=100, range=[[x0, x1], [y0, y1]])
+        nonzero = np.sort(counts[counts > 0])[::-1]
+        share = nonzero[: math.ceil(0.05 * nonzero.size)].sum() / nonzero.sum()
+        assert share >= 0.40, (location, share)
+        assert math.isclose(share, summary["realism_by_location"][location]["interaction_top5pct_bin_share"],
+                            abs_tol=1e-9)
+
+
+def test_no_two_boxes_overlap(ann_table):
+    key = pd.factorize(ann_table["sample"])[0].astype(float)
+    c, s = np.cos(ann_table["yaw"].to_numpy()), np.sin(ann_table["yaw"].to_numpy())
+    hl, hw = 0.5 * ann_table["l"].to_numpy(), 0.5 * ann_table["w"].to_numpy()
+    sl, sw = np.array([1, 1, -1, -1]), np.array([1, -1, -1, 1])
+    x = ann_table["x"].to_numpy()[:, None] + sl * (hl * c)[:, None] - sw * (hw * s)[:, None] + key[:, None] * 1e4
+    y = ann_table["y"].to_numpy()[:, None] + sl * (hl * s)[:, None] + sw * (hw * c)[:, None]
+    polys = shapely.polygons(np.stack([x, y], axis=-1))  # [M] boxes, samples kept 10 km apart
+    left, right = shapely.STRtree(polys).query(polys, predicate="intersects")
+    pair = left < right
+    area = shapely.area(shapely.intersection(polys[left[pair]], polys[right[pair]]))
+    assert (area > 1e-3).sum() == 0
+
+
+def test_reuse_and_cli_last_line_is_json(summary):
+    again = build_sample_city(CACHE, seed=0)
+    assert again["reused"] and again["realism"] == summary["realism"]
+    parser = argparse.ArgumentParser()
+    command.register(parser.add_subparsers())
+    args = parser.parse_args(["sample-city", "--out", str(CACHE), "--seed", "0"])
+    out = io.StringIO()
+    with redirect_stdout(out):
+        assert args.func(args) == 0
+    lines = out.getvalue().strip().splitlines()
+    last = json.loads(lines[-1])
+    assert last["dataroot"] == str(CACHE) and last["version"] == "v1.0-sumo"
+    assert any("stationary_vehicle_share" in line for line in lines[:-1])
+
+
+def test_same_seed_gives_identical_bytes(tmp_path):
+    cfg = tiny_config()
+    a = build_sample_city(tmp_path / "a", seed=3, config=cfg)
+    b = build_sample_city(tmp_path / "b", seed=3, config=cfg)
+    files_a = sorted(p.relative_to(a["dataroot"]) for p in Path(a["dataroot"]).rglob("*") if p.is_file())
+    files_b = sorted(p.relative_to(b["dataroot"]) for p in Path(b["dataroot"]).rglob("*") if p.is_file())
+    assert files_a == files_b and len(files_a) == 13 + 1 + 1 + 1 + 1  # tables, splits, expansion, png, manifest
+    for rel in files_a:
+        assert (Path(a["dataroot"]) / rel).read_bytes() == (Path(b["dataroot"]) / rel).read_bytes(), rel
+    c = build_sample_city(tmp_path / "c", seed=4, config=cfg)
+    rel = Path("v1.0-sumo") / "sample_annotation.json"
+    assert (Path(c["dataroot"]) / rel).read_bytes() != (Path(a["dataroot"]) / rel).read_bytes()
+
+
+def test_bad_input_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="unknown location 'atlantis'"):
+        build_sample_city(tmp_path / "x", config=SampleCityConfig(locations=("atlantis",)))
+    with pytest.raises(ValueError, match="scene_duration_s"):
+        build_sample_city(tmp_path / "x", config=SampleCityConfig(scene_duration_s=0.0))
+    with pytest.raises(ValueError, match="seed"):
+        build_sample_city(tmp_path / "x", seed=-1)
+    with pytest.raises(FileNotFoundError, match="no-such-sumo"):
+        build_sample_city(tmp_path / "x", config=SampleCityConfig(sumo_binary="no-such-sumo"))
+    with pytest.raises(FileNotFoundError, match="/nowhere/netconvert"):
+        build_sample_city(tmp_path / "x", config=SampleCityConfig(netconvert_binary="/nowhere/netconvert"))
+    assert not (tmp_path / "x").exists()
+    foreign = tmp_path / "home"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    with pytest.raises(ValueError, match="not a sample-city build"):
+        build_sample_city(foreign, config=tiny_config())
+    assert (foreign / "notes.txt").read_text() == "keep me"
+
+
+def test_interrupted_build_leaves_no_dataroot(tmp_path, monkeypatch):
+    calls = []
+    real = export_module.write_records
+
+    def failing(frame, path):
+        calls.append(path)
+        if len(calls) == 4:
+            raise KeyboardInterrupt("injected mid-export")
+        real(frame, path)
+
+    monkeypatch.setattr(export_module, "write_records", failing)
+    with pytest.raises(KeyboardInterrupt):
+        build_sample_city(tmp_path / "city", seed=0, config=tiny_config())
+    assert len(calls) == 4
+    assert list(tmp_path.iterdir()) == []
+    # an existing good build survives a failed rebuild with another seed
+    monkeypatch.setattr(export_module, "write_records", real)
+    good = build_sample_city(tmp_path / "city", seed=0, config=tiny_config())
+    monkeypatch.setattr(export_module, "write_records", failing)
+    calls.clear()
+    with pytest.raises(KeyboardInterrupt):
+        build_sample_city(tmp_path / "city", seed=1, config=tiny_config())
+    assert build_sample_city(tmp_path / "city", seed=0, config=tiny_config())["reused"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["city"] and good["dataroot"] == str(tmp_path / "city")
