@@ -1,0 +1,256 @@
+"""Training loop for :class:`~riskpred.model.trajectron.Trajectron` (eccv2020 recipe).
+
+Per node type, as the original: an Adam optimizer (the map encoder at its own
+learning rate 0.0008), an exponential learning-rate decay stepped every
+batch of that type, and annealers stepped *before* every batch of that type.
+Gradients are clipped by value (``clip_grad_value_``, 1.0).
+
+Layout of ``out_dir``::
+
+    config.json                     {"model": ModelConfig, "train": TrainConfig}
+    train_log.json                  mean loss per epoch and node type
+    checkpoints/epoch_0001.pt ...   one per epoch (see ``save_checkpoint``)
+
+A checkpoint holds ``epoch``, ``model`` (state dict, with the per-type
+annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
+``rng`` (python, numpy, torch CPU and CUDA states), ``history`` and the
+config. ``train(..., resume=True)`` continues from the newest checkpoint; on
+CPU the result equals an uninterrupted run when ``batches(epoch)`` yields the
+same batches (or draws its shuffling from the restored RNGs).
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import tempfile
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Union
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from .data.batch import Batch
+from .model.config import ModelConfig
+from .model.trajectron import Trajectron
+
+Batches = Union[Callable[[int], Iterable[Batch]], Iterable[Batch]]
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 12
+    learning_rate: float = 0.003
+    map_encoder_learning_rate: float = 0.0008  # the original's separate Adam group
+    learning_decay_rate: float = 0.9999  # per batch of the node type (ExponentialLR)
+    grad_clip: float | None = 1.0  # clip by value
+    seed: int = 0
+    tensorboard: bool = False  # scalars to out_dir/tensorboard when torch.utils.tensorboard imports
+
+    def __post_init__(self) -> None:
+        if self.epochs < 0:
+            raise ValueError(f"TrainConfig.epochs: expected >= 0, got {self.epochs}")
+
+    @classmethod
+    def int_ee_me(cls, **overrides) -> "TrainConfig":
+        """nuScenes: lr 0.003, 12 epochs (batch 256 is the batch builder's)."""
+        return cls(**{"epochs": 12, "learning_rate": 0.003, **overrides})
+
+    @classmethod
+    def eth_ucy(cls, **overrides) -> "TrainConfig":
+        """ETH/UCY attention-radius-3 models: lr 0.001, 100 epochs."""
+        return cls(**{"epochs": 100, "learning_rate": 0.001, **overrides})
+
+
+@dataclass
+class TrainResult:
+    epoch_losses: list[dict[str, float]] = field(default_factory=list)  # per epoch: node type -> mean loss
+    last_checkpoint: Path | None = None
+
+
+# ----------------------------------------------------------------- files
+def _atomic_write_bytes(path: Path, write: Callable[[object], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: Path, obj) -> None:
+    _atomic_write_bytes(Path(path), lambda f: f.write(json.dumps(obj, indent=2, sort_keys=True).encode()))
+
+
+def resolved_config(model_cfg: ModelConfig, train_cfg: TrainConfig) -> dict:
+    return {"model": json.loads(model_cfg.to_json()), "train": asdict(train_cfg)}
+
+
+def _without_epochs(config: dict) -> dict:
+    return {**config, "train": {k: v for k, v in config["train"].items() if k != "epochs"}}
+
+
+def checkpoint_path(out_dir: Path | str, epoch: int) -> Path:
+    return Path(out_dir) / "checkpoints" / f"epoch_{epoch:04d}.pt"
+
+
+def latest_checkpoint(out_dir: Path | str) -> Path | None:
+    d = Path(out_dir) / "checkpoints"
+    found = sorted(d.glob("epoch_*.pt")) if d.is_dir() else []
+    return found[-1] if found else None
+
+
+def _rng_state() -> dict:
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
+
+
+def _set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if state.get("cuda") and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)  # seeds CUDA too
+
+
+# -------------------------------------------------------------- optimizers
+def make_optimizers(model: Trajectron, cfg: TrainConfig):
+    """Per node type: Adam (map encoder in its own group) and ExponentialLR."""
+    opts, scheds = {}, {}
+    for nt, sub in model.node_models.items():
+        rest = [p for n, p in sub.named_parameters() if not n.startswith("map_encoder.")]
+        groups = [{"params": rest}]
+        if sub.map_encoder is not None:
+            groups.append({"params": list(sub.map_encoder.parameters()), "lr": cfg.map_encoder_learning_rate})
+        opts[nt] = torch.optim.Adam(groups, lr=cfg.learning_rate)
+        scheds[nt] = torch.optim.lr_scheduler.ExponentialLR(opts[nt], gamma=cfg.learning_decay_rate)
+    return opts, scheds
+
+
+def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, history, config: dict) -> None:
+    state = {
+        "epoch": epoch,
+        "model": model.state_dict(),
+        "optimizers": {k: o.state_dict() for k, o in opts.items()},
+        "schedulers": {k: s.state_dict() for k, s in scheds.items()},
+        "rng": _rng_state(),
+        "history": history,
+        "config": config,
+    }
+    _atomic_write_bytes(path, lambda f: torch.save(state, f))
+
+
+def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    return torch.load(path, map_location=map_location, weights_only=False)
+
+
+# -------------------------------------------------------------------- loop
+def train_step(model: Trajectron, batch: Batch, opts, scheds, grad_clip: float | None) -> dict[str, torch.Tensor]:
+    """One optimisation step on one batch (of one node type)."""
+    nt = batch.node_type
+    model.step_annealers(nt)
+    opts[nt].zero_grad(set_to_none=True)
+    loss, parts = model.loss(batch)
+    loss.backward()
+    if grad_clip is not None:
+        nn.utils.clip_grad_value_(model.node_model(nt).parameters(), grad_clip)
+    opts[nt].step()
+    scheds[nt].step()
+    return parts
+
+
+def train(
+    model: Trajectron,
+    batches: Batches,
+    cfg: TrainConfig,
+    out_dir: Path | str,
+    device: str | torch.device = "cpu",
+    resume: bool = True,
+    progress: bool = True,
+) -> TrainResult:
+    """Train ``model`` for ``cfg.epochs`` epochs, checkpointing every epoch.
+
+    ``batches`` is either a function ``epoch (1-based) -> iterable of Batch``
+    or a re-iterable collection of batches (the same every epoch). Batches may
+    mix node types; each uses its node type's optimizer and annealers."""
+    out_dir = Path(out_dir)
+    device = torch.device(device)
+    config = resolved_config(model.cfg, cfg)
+    config_path = out_dir / "config.json"
+    model.to(device)
+    opts, scheds = make_optimizers(model, cfg)
+    history: list[dict[str, float]] = []
+    start_epoch = 1
+    ckpt = latest_checkpoint(out_dir) if resume else None
+    if ckpt is not None:
+        state = load_checkpoint(ckpt, map_location=device)
+        if _without_epochs(state["config"]) != _without_epochs(config):
+            raise ValueError(f"{ckpt}: saved config differs from the requested one (other than epochs); "
+                             f"use another out_dir")
+        model.load_state_dict(state["model"])
+        for k, o in opts.items():
+            o.load_state_dict(state["optimizers"][k])
+            scheds[k].load_state_dict(state["schedulers"][k])
+        history = list(state["history"])
+        _set_rng_state(state["rng"])
+        start_epoch = state["epoch"] + 1
+    else:
+        seed_everything(cfg.seed)
+    write_json(config_path, config)
+
+    writer = None
+    if cfg.tensorboard:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(log_dir=str(out_dir / "tensorboard"))
+        except ImportError:
+            warnings.warn("TrainConfig.tensorboard: tensorboard is not installed; scalars are not logged")
+
+    last = ckpt
+    model.train()
+    for epoch in range(start_epoch, cfg.epochs + 1):
+        epoch_batches = batches(epoch) if callable(batches) else batches
+        sums: dict[str, float] = {}
+        counts: dict[str, int] = {}
+        bar = tqdm(epoch_batches, desc=f"epoch {epoch}", disable=not progress, leave=False)
+        for batch in bar:
+            parts = train_step(model, batch.to(device), opts, scheds, cfg.grad_clip)
+            nt = batch.node_type
+            loss = float(parts["loss"])
+            sums[nt] = sums.get(nt, 0.0) + loss
+            counts[nt] = counts.get(nt, 0) + 1
+            bar.set_postfix_str(f"{nt} L={loss:.2f}")
+            if writer is not None:
+                step = int(model.node_model(nt).annealer_step)
+                for key in ("loss", "log_likelihood", "kl", "mutual_info_p", "kl_weight"):
+                    writer.add_scalar(f"{nt}/train/{key}", float(parts[key]), step)
+                writer.add_scalar(f"{nt}/train/learning_rate", scheds[nt].get_last_lr()[0], step)
+        history.append({nt: sums[nt] / counts[nt] for nt in sums})
+        last = checkpoint_path(out_dir, epoch)
+        save_checkpoint(last, epoch, model, opts, scheds, history, config)
+        write_json(out_dir / "train_log.json", {"epoch_losses": history})
+    if writer is not None:
+        writer.close()
+    return TrainResult(epoch_losses=history, last_checkpoint=last)

@@ -1,0 +1,76 @@
+"""Training loop: resume equals uninterrupted training; checkpoint layout."""
+import json
+
+import pytest
+import torch
+
+from model_factory import make_batch
+from riskpred.model.config import ModelConfig
+from riskpred.model.trajectron import Trajectron
+from riskpred.train import TrainConfig, latest_checkpoint, load_checkpoint, train
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """The CI box is small and shared: one intra-op thread avoids oversubscription."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+def _setup():
+    cfg = ModelConfig.int_ee_me(prediction_horizon=3, maximum_history_length=4)
+    torch.manual_seed(123)
+    model = Trajectron(cfg)
+    batches = [make_batch(cfg, "PEDESTRIAN", B=4, seed=1), make_batch(cfg, "PEDESTRIAN", B=4, seed=2),
+               make_batch(cfg, "VEHICLE", B=4, seed=3)]
+    return model, batches
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    model_a, batches = _setup()
+    res_a = train(model_a, batches, TrainConfig(epochs=3, seed=7), tmp_path / "a", progress=False)
+
+    model_b, _ = _setup()
+    train(model_b, batches, TrainConfig(epochs=1, seed=7), tmp_path / "b", progress=False)
+    # a fresh process after the interruption: new model object, RNG elsewhere
+    model_c, _ = _setup()
+    torch.manual_seed(999)
+    res_c = train(model_c, batches, TrainConfig(epochs=3, seed=7), tmp_path / "b", progress=False)
+    assert res_c.epoch_losses == res_a.epoch_losses
+    sa, sc = model_a.state_dict(), model_c.state_dict()
+    assert sa.keys() == sc.keys()
+    for n in sa:
+        assert torch.equal(sa[n], sc[n]), n
+    assert int(sc["node_models.PEDESTRIAN.annealer_step"]) == 6 and int(sc["node_models.VEHICLE.annealer_step"]) == 3
+
+
+def test_checkpoint_layout_and_config(tmp_path):
+    model, batches = _setup()
+    tcfg = TrainConfig(epochs=2, seed=0)
+    res = train(model, lambda epoch: batches[::-1] if epoch % 2 else batches, tcfg, tmp_path, progress=False)
+    assert [p.name for p in sorted((tmp_path / "checkpoints").glob("*.pt"))] == ["epoch_0001.pt", "epoch_0002.pt"]
+    assert res.last_checkpoint == latest_checkpoint(tmp_path)
+    state = load_checkpoint(res.last_checkpoint)
+    assert set(state) == {"epoch", "model", "optimizers", "schedulers", "rng", "history", "config"}
+    assert set(state["optimizers"]) == {"PEDESTRIAN", "VEHICLE"}
+    assert set(state["rng"]) == {"python", "numpy", "torch", "cuda"}
+    conf = json.loads((tmp_path / "config.json").read_text())
+    assert ModelConfig.from_dict(conf["model"]) == model.cfg and conf["train"]["epochs"] == 2
+    # lr decayed once per batch of the type (2 PED batches per epoch)
+    lr = state["schedulers"]["PEDESTRIAN"]["_last_lr"][0]
+    assert abs(lr - 0.003 * 0.9999**4) < 1e-12
+    # the VEHICLE optimizer's map encoder group runs at its own rate
+    groups = state["optimizers"]["VEHICLE"]["param_groups"]
+    assert abs(groups[1]["lr"] - 0.0008 * 0.9999**2) < 1e-12
+    log = json.loads((tmp_path / "train_log.json").read_text())
+    assert len(log["epoch_losses"]) == 2 and set(log["epoch_losses"][0]) == {"PEDESTRIAN", "VEHICLE"}
+    # a different config in the same folder is refused
+    with pytest.raises(ValueError, match="config differs"):
+        train(model, batches, TrainConfig(epochs=3, seed=0, learning_rate=0.01), tmp_path, progress=False)
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        load_checkpoint(tmp_path / "nope.pt")
