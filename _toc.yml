@@ -6,6 +6,11 @@ parts:
     chapters:
       - file: method
       - file: notebooks/01_data_analysis
+      - file: notebooks/02_risk_heatmap
+      - file: experiments
+        sections:
+          - glob: notebooks/03_experiment_*
+      - file: notebooks/04_results
   - caption: Using riskpred
     chapters:
       - file: nuscenes

@@ -40,11 +40,7 @@ class NotebookRun:
     fixed: dict[str, Any] = field(default_factory=dict)
 
 
-# The book in execution order. The experiment notebook runs once per scheme.
 SCHEMES = ("baseline", "location_risk", "non_stationary", "location_risk+non_stationary")
-BOOK_PLAN: tuple[NotebookRun, ...] = (
-    NotebookRun("01_data_analysis.ipynb", "01_data_analysis.ipynb"),
-)
 
 
 @dataclass(frozen=True)
@@ -53,6 +49,7 @@ class Profile:
     description: str
     parameters: dict[str, Any]
     notebooks: dict[str, dict[str, Any]]
+    baseline_seeds: tuple[int, ...] = (0, 1, 2)  # the baseline is trained once per seed (seed spread)
 
     def parameters_for(self, run: NotebookRun) -> dict[str, Any]:
         stem = Path(run.output).stem
@@ -61,6 +58,23 @@ class Profile:
         resolved.update(self.notebooks.get(stem, {}))
         resolved.update(run.fixed)
         return resolved
+
+
+def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
+    """The book in execution order: data analysis, heatmaps, the experiment
+    notebook once per scheme (the baseline once per seed of the profile, the
+    other schemes with the first seed), then the results."""
+    first = profile.baseline_seeds[0]
+    runs = [NotebookRun("01_data_analysis.ipynb", "01_data_analysis.ipynb"),
+            NotebookRun("02_risk_heatmap.ipynb", "02_risk_heatmap.ipynb")]
+    for seed in profile.baseline_seeds:
+        runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_baseline_seed{seed}.ipynb",
+                                {"scheme": "baseline", "seed": seed}))
+    for scheme in SCHEMES[1:]:
+        runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_{scheme.replace('+', '_plus_')}.ipynb",
+                                {"scheme": scheme, "seed": first}))
+    runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb"))
+    return tuple(runs)
 
 
 def available_profiles(profile_dir: Path = PROFILE_DIR) -> list[str]:
@@ -73,14 +87,19 @@ def load_profile(name: str, profile_dir: Path = PROFILE_DIR) -> Profile:
         raise ValueError(f"unknown profile {name!r}: no {path}; available: {available_profiles(profile_dir)}")
     with open(path) as handle:
         raw = yaml.safe_load(handle) or {}
-    unknown = set(raw) - {"description", "parameters", "notebooks"}
+    unknown = set(raw) - {"description", "parameters", "notebooks", "baseline_seeds"}
     if unknown:
-        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)}; expected description, parameters, notebooks")
+        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)}; "
+                         "expected description, parameters, notebooks, baseline_seeds")
+    seeds = tuple(int(s) for s in raw.get("baseline_seeds", (0, 1, 2)))
+    if not seeds:
+        raise ValueError(f"{path}: baseline_seeds must name at least one seed")
     parameters = raw.get("parameters") or {}
     notebooks = raw.get("notebooks") or {}
     if not isinstance(parameters, dict) or not isinstance(notebooks, dict):
         raise ValueError(f"{path}: 'parameters' and 'notebooks' must be mappings")
-    return Profile(name, str(raw.get("description", "")), dict(parameters), {k: dict(v or {}) for k, v in notebooks.items()})
+    return Profile(name, str(raw.get("description", "")), dict(parameters),
+                   {k: dict(v or {}) for k, v in notebooks.items()}, seeds)
 
 
 def declared_parameters(notebook: Path) -> set[str]:
@@ -128,7 +147,7 @@ class NotebookFailed(RuntimeError):
 def execute_book(
     profile: Profile,
     out_dir: Path = DEFAULT_OUT,
-    plan: tuple[NotebookRun, ...] = BOOK_PLAN,
+    plan: tuple[NotebookRun, ...] | None = None,
     notebook_dir: Path = NOTEBOOK_DIR,
     force: bool = False,
     extra_parameters: dict[str, Any] | None = None,
@@ -141,6 +160,7 @@ def execute_book(
     import papermill
     from papermill.exceptions import PapermillExecutionError
 
+    plan = book_plan(profile) if plan is None else plan
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     state = {} if force else _read_state(out_dir)

@@ -9,12 +9,16 @@ import sys
 
 # Order is the order shown by --help.
 COMMAND_MODULES = (
+    "sample_city",
+    "preprocess",
+    "train",
     "book",
 )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="riskpred", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="riskpred", description="Risk-aware trajectory prediction (Thuremella, Ince, Kunze) on Trajectron++.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:

@@ -54,3 +54,27 @@ def write_results(table: pd.DataFrame, path: str | Path) -> Path:
     table.to_csv(tmp, index=False)
     tmp.replace(path)
     return path
+
+
+def collect_results(results_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Every ``per_example.csv`` under ``results_dir`` (one per scheme and
+    seed) concatenated, and one row per run of its ``metrics.json``
+    provenance (scheme, seed, data, splits, most-likely mode, samples)."""
+    import json
+
+    results_dir = Path(results_dir)
+    files = sorted(results_dir.rglob("per_example.csv"))
+    if not files:
+        raise FileNotFoundError(f"{results_dir}: no per_example.csv found; run the experiment notebook first")
+    tables, runs = [], []
+    for path in files:
+        table = read_results(path)
+        tables.append(table)
+        metrics_path = path.with_name("metrics.json")
+        meta = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+        runs.append({"run": str(path.parent.relative_to(results_dir)), "scheme": table["scheme"].iloc[0],
+                     "seed": int(table["seed"].iloc[0]), "examples": int(len(table) // max(1, table["horizon_s"].nunique())),
+                     **{k: meta.get(k) for k in ("version", "test_split", "train_scenes", "test_scenes",
+                                                 "most_likely_mode", "kde_samples", "best_of")},
+                     "epochs": len(meta.get("epoch_losses", []))})
+    return pd.concat(tables, ignore_index=True), pd.DataFrame(runs)

@@ -204,3 +204,14 @@ def test_prefetch_gives_the_same_batches():
     for a, b in zip(plain, ahead):
         torch.testing.assert_close(a.hist_st, b.hist_st)
         torch.testing.assert_close(a.rotation_deg, b.rotation_deg)
+
+
+def test_timestep_stride_keeps_every_kth_current_step():
+    scene = make_scene([(0, line(0, 0, 1, 0)), (3, line(0, 5, 1, 0, 9))], ["PEDESTRIAN"] * 2)
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    kept = [(int(a), int(t)) for b in iterate_batches([scene], "PEDESTRIAN", cfg, batch_size=2, timestep_stride=2)
+            for a, t in zip(b.agent_index, b.timestep)]
+    # agent 0 has t 1..5 and agent 1 has t 4..5 (see above): only even t stay
+    assert sorted(kept) == [(0, 2), (0, 4), (1, 4)]
+    with pytest.raises(ValueError, match="timestep_stride"):
+        next(iterate_batches([scene], "PEDESTRIAN", cfg, timestep_stride=0))

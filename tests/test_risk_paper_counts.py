@@ -95,3 +95,13 @@ def test_paper_heatmaps_figure(heatmaps):
     for ax in panels:
         np.testing.assert_array_equal(ax.get_images()[0].get_array(), heatmaps[ax.get_title()].weights)
 
+
+
+def test_top_bin_share_by_hand():
+    from riskpred.risk.paper_counts import top_bin_share
+
+    counts = np.zeros((10, 10))
+    counts[0, :20 // 2] = 1.0  # 10 bins with 1
+    counts[5, 5] = 30.0  # one bin with 30; 11 non-empty bins -> top 5% = 1 bin
+    assert top_bin_share(counts) == 30.0 / 40.0
+    assert top_bin_share(np.zeros(4)) == 0.0

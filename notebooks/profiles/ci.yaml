@@ -1,9 +1,20 @@
 description: >-
-  What CI checks with nbval: the quick profile's notebooks and code paths on the
-  sample city, with fewer training epochs so that CI stays within its time.
+  What CI checks with nbval: every notebook and code path of the quick
+  profile on the sample city, with one training epoch, fewer KDE samples and
+  two baseline seeds so that CI (which executes each notebook twice: papermill,
+  then nbval) stays within its time.
+baseline_seeds: [0, 1]
 parameters:
   dataroot: null
   version: v1.0-sumo
-  seed: 0
+  city_seed: 0
   device: cpu
+  epochs: 1
+  frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
+  train_stride: 3               # train on every 3rd timestep's examples
+  eval_stride: 4                # evaluate the test examples of every 4th timestep
+  batch_size: 256
+  kde_samples: 50
+  results_dir: cache/experiments/ci
+  bootstrap_resamples: 500
 notebooks: {}

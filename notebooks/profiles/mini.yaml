@@ -1,8 +1,16 @@
 description: >-
   nuScenes v1.0-mini at a dataroot given with --dataroot (or RISKPRED_DATAROOT).
+baseline_seeds: [0, 1, 2]
 parameters:
-  dataroot: /data/sets/nuscenes   # override with --dataroot
+  dataroot: /data/sets/nuscenes           # override with --dataroot
   version: v1.0-mini
-  seed: 0
   device: cpu
+  epochs: 12
+  frequency_multiplier: true
+  train_stride: 1
+  eval_stride: 1
+  batch_size: 256
+  kde_samples: 2000
+  results_dir: cache/experiments/mini
+  bootstrap_resamples: 2000
 notebooks: {}

@@ -1,9 +1,18 @@
 description: >-
   The embedded SUMO sample city on CPU; the whole book in at most 15 minutes
   on a 2-core machine from a warm environment.
+baseline_seeds: [0, 1, 2]
 parameters:
-  dataroot: null        # null = the embedded sample city, built or reused in cache/sample_city
-  version: v1.0-sumo    # dataset version folder
-  seed: 0               # seed of every random choice
-  device: cpu           # torch device
+  dataroot: null                          # null: the embedded sample city, built or reused in cache/sample_city
+  version: v1.0-sumo                      # dataset version folder
+  city_seed: 0                            # sample-city seed
+  device: cpu                             # torch device
+  epochs: 2                               # training epochs per run
+  frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
+  train_stride: 3               # train on every 3rd timestep's examples
+  eval_stride: 2                # evaluate the test examples of every 2nd timestep
+  batch_size: 256                         # examples per batch
+  kde_samples: 100                        # samples per test example for KDE NLL (the paper: 2000)
+  results_dir: cache/experiments/quick    # where the runs of this profile go
+  bootstrap_resamples: 2000               # paired-bootstrap resamples per table cell
 notebooks: {}

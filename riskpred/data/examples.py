@@ -267,14 +267,20 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
                     shuffle: bool = False, seed: int = 0, augment: bool = False,
                     frequency_multiplier: bool = False, min_history: Optional[int] = None,
                     min_future: Optional[int] = None, builder: Optional[ExampleBuilder] = None,
-                    prefetch: int = 0) -> Iterator[Batch]:
+                    prefetch: int = 0, timestep_stride: int = 1) -> Iterator[Batch]:
     """Batches of ``node_type`` examples over ``scenes`` (one pass). ``augment``
     draws a rotation k * config.augment_step_deg per example; ``frequency_multiplier``
     repeats curvy vehicle tracks (Trajectron++ node_freq_mult_train). With
     ``prefetch`` > 0 a background thread builds up to that many batches ahead
-    (torch releases the GIL, so assembly overlaps the training step)."""
+    (torch releases the GIL, so assembly overlaps the training step).
+    ``timestep_stride`` > 1 keeps only examples whose current timestep is a
+    multiple of it (a smaller, still diverse training set for quick runs)."""
+    if timestep_stride < 1:
+        raise ValueError(f"timestep_stride: expected >= 1, got {timestep_stride}")
     builder = builder or ExampleBuilder(scenes, node_type, config)
     index = builder.index(min_history, min_future, frequency_multiplier)
+    if timestep_stride > 1:
+        index = index.take(np.flatnonzero(np.asarray(index.timestep) % timestep_stride == 0))
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(index)) if shuffle else np.arange(len(index))
     steps = int(round(360.0 / config.augment_step_deg))

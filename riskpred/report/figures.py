@@ -108,10 +108,19 @@ def plot_speed_distribution(results: pd.DataFrame, config: SliceConfig | None = 
 
 def plot_weight_distribution(results: pd.DataFrame, node_type: str = "VEHICLE", config: SliceConfig | None = None,
                              bins: int = 36, ax: Axes | None = None) -> Figure:
-    """Fig. 2b (vehicles) / 2c (pedestrians): location-weight histogram with the category edges in black."""
+    """Fig. 2b (vehicles) / 2c (pedestrians): location-weight histogram of the
+    examples of a result table, with the category edges in black."""
+    config = config or SliceConfig()
+    weights = _examples(results, node_type, config)["location_weight"].to_numpy()
+    return plot_weight_histogram(weights, node_type, config, bins, ax)
+
+
+def plot_weight_histogram(weights, node_type: str = "VEHICLE", config: SliceConfig | None = None, bins: int = 36,
+                          ax: Axes | None = None) -> Figure:
+    """Histogram of location weights [N] with the category edges of ``node_type`` in black."""
     config = config or SliceConfig()
     fig, ax = _axes(ax)
-    weights = _examples(results, node_type, config)["location_weight"].to_numpy()
+    weights = np.asarray(weights, dtype=np.float64)
     ax.hist(weights, bins=np.linspace(1.0, max(10.0, float(weights.max(initial=1.0))), bins + 1), color="tab:blue")
     edges = config.weight_edges[:2] if node_type == "VEHICLE" else config.weight_edges[:1]
     for edge in edges:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from riskpred.risk.grid import DEFAULT_BINS, Grid
 

@@ -16,12 +16,12 @@ map NAME, never by column position.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from riskpred import paths
 from riskpred.risk.grid import Grid
 from riskpred.risk.heatmap import RiskHeatmap, normalize_counts
 
@@ -33,10 +33,8 @@ SUMMARY_THRESHOLDS = (3.25, 7.75)
 
 
 def default_paper_dir() -> Path:
-    """``$RISKPRED_SHARED_DATA/nuscenes_risk_heatmaps``, default ``<repo root>/../shared/data``."""
-    root = os.environ.get("RISKPRED_SHARED_DATA")
-    base = Path(root) if root else Path(__file__).resolve().parents[2].parent / "shared" / "data"
-    return base / "nuscenes_risk_heatmaps"
+    """``<shared data>/nuscenes_risk_heatmaps`` (see ``riskpred.paths.shared_data``)."""
+    return paths.shared_data() / "nuscenes_risk_heatmaps"
 
 
 def counts_file(directory: str | Path, map_name: str) -> Path:
@@ -103,13 +101,28 @@ def paper_heatmaps(directory: str | Path | None = None, maps: tuple[str, ...] = 
     return out
 
 
+def top_bin_share(counts, fraction: float = 0.05) -> float:
+    """Share of the total count held by the top ``fraction`` of non-empty bins
+    (at least one bin); 0 for an empty heatmap."""
+    values = np.sort(np.asarray(counts, dtype=np.float64).ravel())[::-1]
+    values = values[values > 0]
+    if values.size == 0:
+        return 0.0
+    top = max(1, int(np.ceil(fraction * values.size)))
+    return float(values[:top].sum() / values.sum())
+
+
 def summarize_heatmaps(heatmaps: dict[str, RiskHeatmap],
                        thresholds: tuple[float, ...] = SUMMARY_THRESHOLDS) -> pd.DataFrame:
-    """One row per map: total count, sum of weights, and bins with weight above each threshold."""
+    """One row per map: total count, non-empty bins, the share of all counts
+    held by the top 5% of non-empty bins (how concentrated risk is), sum of
+    weights, and bins with weight above each threshold."""
     rows = []
     for name in sorted(heatmaps):
         h = heatmaps[name]
-        row = {"map_name": name, "total_count": float(h.counts.sum()), "sum_weights": float(h.weights.sum())}
+        row = {"map_name": name, "total_count": float(h.counts.sum()),
+               "nonempty_bins": int((h.counts > 0).sum()), "top5pct_share": top_bin_share(h.counts),
+               "sum_weights": float(h.weights.sum())}
         row.update({f"bins_above_{t:g}": int((h.weights > t).sum()) for t in thresholds})
         rows.append(row)
     return pd.DataFrame(rows)

@@ -1,0 +1,142 @@
+"""Dataset glue shared by every notebook: where the data are (a nuScenes
+dataroot or the embedded sample city), which splits train and test, the
+cached scene arrays of a split, each map's extent, and the location-risk
+heatmaps of the training scenes.
+
+Frames: scene arrays hold states in a per-scene frame; ``pos_raw``, the risk
+tables and the heatmaps are in the map's global frame (metres, x east, y north).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from riskpred import paths
+from riskpred.data.cache import cached_scene_set
+from riskpred.data.config import DataConfig, nuscenes_config
+from riskpred.data.scenes import SceneArrays
+from riskpred.risk import HeatmapConfig, RiskHeatmap, build_heatmap, location_weights
+
+SAMPLE_CITY_VERSION = "v1.0-sumo"
+
+
+def dataset_location(dataroot: str | None, version: str, seed: int = 0) -> tuple[Path, str]:
+    """The dataroot and version to read: a given nuScenes-format dataroot, or
+    (``dataroot`` None) the embedded sample city, built or reused in the cache."""
+    if dataroot:
+        return paths.resolve(dataroot), version
+    from riskpred.data.sample_city import build_sample_city
+
+    built = build_sample_city(paths.cache_dir() / "sample_city", seed=seed)
+    return Path(built["dataroot"]), built["version"]
+
+
+def load_scenes(dataroot: Path, version: str, split: str, config: DataConfig | None = None,
+                cache_root: Path | None = None) -> tuple[list[SceneArrays], dict]:
+    """Scene arrays of one split (cached, keyed by the preprocessing config
+    and the source) and the report of what was loaded and dropped."""
+    from riskpred.data.nuscenes import load_nuscenes
+
+    config = config or nuscenes_config()
+    source = {"dataset": "nuscenes", "dataroot": str(dataroot), "version": version, "scenes": split}
+    scenes, report, _ = cached_scene_set(
+        cache_root or paths.cache_dir() / "scenes", config, source,
+        lambda: load_nuscenes(dataroot, version, split, config),
+    )
+    return scenes, report
+
+
+def experiment_splits(dataroot: Path, version: str) -> tuple[str, str]:
+    """(train split, test split). nuScenes: the official train split trains and
+    the official val split is the test set, as in the paper (mini_train /
+    mini_val for v1.0-mini); a custom ``splits.json`` uses its ``test`` split
+    if it has one, else ``val``."""
+    if version == "v1.0-mini":
+        return "mini_train", "mini_val"
+    if version == "v1.0-trainval":
+        return "train", "val"
+    splits_file = Path(dataroot) / version / "splits.json"
+    if not splits_file.is_file():
+        raise FileNotFoundError(f"{splits_file}: a custom version needs splits.json with 'train' and 'test' or 'val'")
+    splits = json.loads(splits_file.read_text())
+    if "train" not in splits:
+        raise ValueError(f"{splits_file}: no 'train' split; found {sorted(splits)}")
+    return "train", ("test" if "test" in splits else "val")
+
+
+def map_extents(dataroot: Path, locations: Sequence[str]) -> dict[str, tuple[float, float, float, float]]:
+    """(x_min, x_max, y_min, y_max) of each map's drivable area (global, m):
+    the extent of its 100 x 100 risk grid."""
+    from shapely.ops import unary_union
+
+    from riskpred.data.nuscenes import load_map
+
+    extents = {}
+    for location in sorted(set(locations)):
+        nusc_map = load_map(dataroot, location)
+        polygons = [nusc_map.extract_polygon(token)
+                    for record in nusc_map.drivable_area for token in record["polygon_tokens"]]
+        if not polygons:
+            raise ValueError(f"{dataroot}/maps/expansion/{location}.json: no drivable_area polygon; "
+                             "the risk grid spans the drivable area")
+        x_min, y_min, x_max, y_max = unary_union(polygons).bounds
+        extents[location] = (float(x_min), float(x_max), float(y_min), float(y_max))
+    return extents
+
+
+def location_heatmaps(scenes: Sequence[SceneArrays], extents: dict[str, tuple[float, float, float, float]],
+                      config: HeatmapConfig | None = None) -> dict[str, RiskHeatmap]:
+    """One heatmap per map from the closest moving-vehicle / VRU pair of every
+    sample of ``scenes`` (the training scenes)."""
+    config = config or HeatmapConfig()
+    by_map: dict[str, list[SceneArrays]] = {}
+    for scene in scenes:
+        by_map.setdefault(scene.map_name, []).append(scene)
+    heatmaps = {}
+    for map_name, group in sorted(by_map.items()):
+        if map_name not in extents:
+            raise ValueError(f"map {map_name!r} of scene {group[0].name} has no extent; known: {sorted(extents)}")
+        # a frame id unique over the scenes of this map: scene offset + frame
+        offsets = np.cumsum([0] + [s.num_frames for s in group[:-1]])
+        frame_id = np.concatenate([s.risk_frame.astype(np.int64) + o for s, o in zip(group, offsets)])
+        xy = np.concatenate([s.risk_xy for s in group])  # [M, 2] global
+        role = np.concatenate([s.risk_role for s in group])
+        heatmaps[map_name] = build_heatmap(map_name, frame_id, xy, role, extents[map_name], config)
+    return heatmaps
+
+
+
+
+def example_metadata(scenes: Sequence[SceneArrays], node_type: str, heatmaps: dict[str, RiskHeatmap],
+                     config: DataConfig | None = None, min_future: int | None = None,
+                     batch_size: int = 4096) -> pd.DataFrame:
+    """One row per example of ``node_type``: where it is (scene, t, agent,
+    map, raw global x/y), how it moves (path length, maximum history speed,
+    stationary history) and its location weight (1 outside every heatmap)."""
+    from riskpred.data.examples import iterate_batches
+
+    config = dataclasses.replace(config or nuscenes_config(), map_node_types=())  # no map patches needed
+    frames = []
+    for batch in iterate_batches(scenes, node_type, config, batch_size=batch_size, min_future=min_future):
+        names = np.asarray(batch.map_names, dtype=object)[batch.map_index.numpy()]
+        pos = batch.pos_raw.numpy()
+        weight = np.ones(batch.size)
+        known = np.isin(names, list(heatmaps))
+        if known.any():
+            weight[known] = location_weights(list(names[known]), pos[known], heatmaps)
+        scene_index, agent_index = batch.scene_index.numpy(), batch.agent_index.numpy()
+        frames.append(pd.DataFrame({
+            "node_type": node_type,
+            "scene": [scenes[i].name for i in scene_index],
+            "t": batch.timestep.numpy(),
+            "agent": [scenes[s].agent_id[a] for s, a in zip(scene_index, agent_index)],
+            "map_name": names, "x": pos[:, 0], "y": pos[:, 1],
+            "path_length": batch.path_length.numpy(), "max_hist_speed": batch.max_hist_speed.numpy(),
+            "stationary_hist": batch.stationary_hist.numpy(), "location_weight": weight,
+        }))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

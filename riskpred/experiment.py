@@ -1,0 +1,225 @@
+"""One experiment of the paper, end to end: scenes -> heatmaps -> weighted
+training -> per-example results. The experiment notebook and ``riskpred
+train`` call these functions; each step reads what the one before it wrote."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm import tqdm
+
+from riskpred.data.config import DataConfig, nuscenes_config
+from riskpred.datasets import dataset_location, experiment_splits, load_scenes, location_heatmaps, map_extents
+from riskpred.data.examples import ExampleBuilder, iterate_batches
+from riskpred.data.scenes import SceneArrays
+from riskpred.metrics import ade_best_of_n, ade_most_likely, fde_best_of_n, fde_most_likely, kde_nll
+from riskpred.model.config import ModelConfig
+from riskpred.model.trajectron import Trajectron
+from riskpred.results import RESULT_COLUMNS, write_results
+from riskpred.risk import RiskHeatmap, load_heatmaps, location_weights, save_heatmaps, weight_batch
+from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train
+
+
+# ----------------------------------------------------------------- training
+@dataclass
+class ExperimentConfig:
+    """What one training-and-evaluation run of a weight scheme needs."""
+
+    scheme: str = "baseline"  # baseline | location_risk | non_stationary | location_risk+non_stationary
+    seed: int = 0
+    epochs: int = 12
+    batch_size: int = 256
+    augment: bool = True  # rotate each training example by a random multiple of 15 degrees
+    frequency_multiplier: bool = True  # Trajectron++ node_freq_mult_train (repeats curvy vehicle tracks)
+    train_stride: int = 1  # keep training examples whose timestep is a multiple of this (1: all)
+    node_types: tuple[str, ...] = ("VEHICLE", "PEDESTRIAN")
+    device: str = "cpu"
+    eval_horizon: int = 8  # steps predicted at test time (4 s at 2 Hz)
+    eval_min_future: int = 8  # test examples need this many future steps
+    eval_stride: int = 1  # evaluate test examples whose timestep is a multiple of this (1: all)
+    horizons_s: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)
+    kde_samples: int = 2000  # samples per example for KDE NLL (and best-of-N from their first best_of)
+    best_of: int = 20
+    eval_batch_size: int = 256
+    torch_threads: int = 0  # 0: leave torch's default
+    model: ModelConfig = field(default_factory=ModelConfig.int_ee_me)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentConfig, builders):
+    """Epoch -> batches: every node type's training batches in turn (as the
+    original trains one node type's loader after the other), weighted."""
+
+    def epoch_batches(epoch: int) -> Iterator:
+        for offset, node_type in enumerate(cfg.node_types):
+            for batch in iterate_batches(
+                scenes, node_type, data_config, batch_size=cfg.batch_size, shuffle=True,
+                seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
+                frequency_multiplier=cfg.frequency_multiplier, builder=builders[node_type],
+                prefetch=1, timestep_stride=cfg.train_stride,
+            ):
+                yield weight_batch(batch, cfg.scheme, heatmaps)
+
+    return epoch_batches
+
+
+def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap], cfg: ExperimentConfig,
+                 out_dir: Path, data_config: DataConfig | None = None, progress: bool = True) -> TrainResult:
+    """Train Trajectron++ with the loss weights of ``cfg.scheme``; checkpoints
+    and the resolved config land in ``out_dir`` (resumed if present)."""
+    data_config = data_config or nuscenes_config()
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    model = Trajectron(cfg.model)
+    builders = {nt: ExampleBuilder(train_scenes, nt, data_config) for nt in cfg.node_types}
+    train_cfg = TrainConfig.int_ee_me(epochs=cfg.epochs, seed=cfg.seed)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "experiment.json").write_text(json.dumps(cfg.to_dict(), indent=1, sort_keys=True, default=str))
+    return train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
+                 device=cfg.device, progress=progress)
+
+
+def load_trained(out_dir: Path, device: str = "cpu") -> Trajectron:
+    """The model of the last checkpoint in ``out_dir``."""
+    ckpt = latest_checkpoint(out_dir)
+    if ckpt is None:
+        raise FileNotFoundError(f"{out_dir}: no checkpoint found (expected epoch_*.pt from riskpred train)")
+    state = load_checkpoint(ckpt, map_location=device)
+    model = Trajectron(ModelConfig.from_dict(state["config"]["model"]))
+    model.load_state_dict(state["model"])
+    return model.to(device)
+
+
+# ----------------------------------------------------------------- evaluation
+def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap],
+             cfg: ExperimentConfig, data_config: DataConfig | None = None, progress: bool = True) -> pd.DataFrame:
+    """The per-example result table (``riskpred.results``): most-likely (mode
+    of the most likely latent, then of its GMM: the nuScenes "most likely")
+    ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata."""
+    data_config = dataclasses.replace(data_config or nuscenes_config(), prediction_horizon=cfg.eval_horizon)
+    generator = torch.Generator().manual_seed(cfg.seed + 7919)
+    steps = [int(round(h / data_config.dt)) for h in cfg.horizons_s]
+    frames = []
+    model = model.to(cfg.device)
+    for node_type in cfg.node_types:
+        builder = ExampleBuilder(scenes, node_type, data_config)
+        batches = iterate_batches(scenes, node_type, data_config, batch_size=cfg.eval_batch_size,
+                                  min_future=cfg.eval_min_future, builder=builder, timestep_stride=cfg.eval_stride)
+        for batch in tqdm(batches, desc=f"evaluate {node_type}", disable=not progress, leave=False):
+            batch = batch.to(cfg.device)
+            with torch.random.fork_rng():
+                torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=generator)))
+                ml = model.predict(batch, cfg.eval_horizon, 1, "most_likely_z")[0]  # [B, T, 2]
+                samples = model.predict(batch, cfg.eval_horizon, cfg.kde_samples, "samples")  # [S, B, T, 2]
+            truth = batch.fut[:, : cfg.eval_horizon]  # [B, T, 2]
+            cv = constant_velocity(batch, cfg.eval_horizon, data_config.dt)  # [B, T, 2]
+            meta = _metadata(batch, scenes, heatmaps)
+            for horizon_s, h in zip(cfg.horizons_s, steps):
+                row = dict(meta)
+                row["horizon_s"] = np.full(batch.size, horizon_s)
+                row["ade_ml"] = ade_most_likely(ml[:, :h], truth[:, :h]).cpu().numpy()
+                row["fde_ml"] = fde_most_likely(ml[:, :h], truth[:, :h]).cpu().numpy()
+                row["kde_nll"] = kde_nll(samples[:, :, :h], truth[:, :h]).cpu().numpy()
+                row["ade_best"] = ade_best_of_n(samples[: cfg.best_of, :, :h], truth[:, :h]).cpu().numpy()
+                row["fde_best"] = fde_best_of_n(samples[: cfg.best_of, :, :h], truth[:, :h]).cpu().numpy()
+                row["fde_cv"] = fde_most_likely(cv[:, :h], truth[:, :h]).cpu().numpy()
+                frames.append(pd.DataFrame(row))
+    table = pd.concat(frames, ignore_index=True)
+    table.insert(0, "seed", cfg.seed)
+    table.insert(0, "scheme", cfg.scheme)
+    return table[list(RESULT_COLUMNS) + ["fde_cv"]]
+
+
+def constant_velocity(batch, horizon: int, dt: float) -> torch.Tensor:
+    """Positions [B, T, 2] of a constant-velocity prediction from the current
+    position and velocity (scene frame), the simplest baseline to beat."""
+    current = batch.hist[:, -1]  # [B, D]
+    steps = torch.arange(1, horizon + 1, device=current.device, dtype=current.dtype) * dt  # [T]
+    return current[:, None, :2] + steps[None, :, None] * current[:, None, 2:4]
+
+
+def _metadata(batch, scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap]) -> dict[str, np.ndarray]:
+    scene_index = batch.scene_index.cpu().numpy()
+    agent_index = batch.agent_index.cpu().numpy()
+    map_names = np.asarray(batch.map_names, dtype=object)[batch.map_index.cpu().numpy()]
+    pos = batch.pos_raw.cpu().numpy()
+    known = np.isin(map_names, list(heatmaps))
+    weight = np.ones(batch.size)
+    if known.any():
+        weight[known] = location_weights(list(map_names[known]), pos[known], heatmaps)
+    return {
+        "node_type": np.full(batch.size, batch.node_type, dtype=object),
+        "scene": np.asarray([scenes[i].name for i in scene_index], dtype=object),
+        "t": batch.timestep.cpu().numpy(),
+        "agent": np.asarray([scenes[s].agent_id[a] for s, a in zip(scene_index, agent_index)], dtype=object),
+        "map_name": map_names,
+        "x": pos[:, 0],
+        "y": pos[:, 1],
+        "path_length": batch.path_length.cpu().numpy(),
+        "max_hist_speed": batch.max_hist_speed.cpu().numpy(),
+        "location_weight": weight,
+    }
+
+
+def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, out_dir: Path,
+                   progress: bool = True, fresh: bool = False, city_seed: int = 0) -> dict:
+    """Train one scheme on the train split, evaluate on the test split, and
+    write ``per_example.csv``, ``metrics.json`` and ``config.json`` to ``out_dir``.
+    An existing run in ``out_dir`` is resumed, or with ``fresh`` discarded first."""
+    root, version = dataset_location(dataroot, version, seed=city_seed)
+    train_split, test_split = experiment_splits(root, version)
+    train_scenes, train_report = load_scenes(root, version, train_split)
+    test_scenes, test_report = load_scenes(root, version, test_split)
+    out_dir = Path(out_dir)
+    if fresh and out_dir.exists():
+        shutil.rmtree(out_dir)
+    heatmap_path = out_dir / "heatmaps.npz"
+    if heatmap_path.is_file():
+        heatmaps = load_heatmaps(heatmap_path)
+    else:
+        extents = map_extents(root, [s.map_name for s in train_scenes + test_scenes])
+        heatmaps = location_heatmaps(train_scenes, extents)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        save_heatmaps(heatmaps, heatmap_path)
+    result = train_scheme(train_scenes, heatmaps, cfg, out_dir / "checkpoints", progress=progress)
+    model = load_trained(out_dir / "checkpoints", cfg.device)
+    table = evaluate(model, test_scenes, heatmaps, cfg, progress=progress)
+    write_results(table, out_dir / "per_example.csv")
+    metrics = summary_metrics(table)
+    metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": "most_likely_z",
+                    "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,
+                    "dataroot": str(root), "version": version, "test_split": test_split,
+                    "train_scenes": len(train_scenes), "test_scenes": len(test_scenes)})
+    _write_json(out_dir / "metrics.json", metrics)
+    _write_json(out_dir / "config.json", {"experiment": cfg.to_dict(), "data": nuscenes_config().to_dict()})
+    return metrics
+
+
+def summary_metrics(table: pd.DataFrame) -> dict:
+    """Mean most-likely FDE and KDE NLL per node type and horizon."""
+    columns = [c for c in ("ade_ml", "fde_ml", "kde_nll", "ade_best", "fde_best", "fde_cv") if c in table]
+    grouped = table.groupby(["node_type", "horizon_s"])[columns]
+    means = grouped.mean()
+    counts = grouped.size()
+    out: dict = {}
+    for (node_type, horizon), row in means.iterrows():
+        out.setdefault(node_type, {})[f"{horizon:g}s"] = {**{k: float(v) for k, v in row.items()},
+                                                          "examples": int(counts[(node_type, horizon)])}
+    return {"by_node_type": out}
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True, default=str))
+    tmp.replace(path)

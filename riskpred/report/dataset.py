@@ -1,0 +1,123 @@
+"""What a dataset holds: the loading report as tables, vehicle-track speeds
+with the stationary and high-speed shares, and whole-map views.
+
+Speeds are the norm of the (smoothed) velocity in m/s; the stationary share
+counts tracks whose maximum speed is exactly 0, i.e. tracks frozen by the
+stationary rule (the paper found 27% of nuScenes vehicles so).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from riskpred.data.config import NODE_TYPE_IDS
+from riskpred.data.scenes import SceneArrays
+
+HIGH_SPEED_MPS = 14.0
+
+
+def report_tables(report: dict) -> dict[str, pd.DataFrame]:
+    """The loading report as small tables: totals, agents by type, examples
+    by type, and dropped annotations/agents by reason."""
+    totals = pd.DataFrame({"count": {"scenes": report["scenes"], "stationary vehicles": report["stationary_vehicles"]}})
+    agents = pd.Series(report["agents"], name="agents").rename_axis("type").to_frame()
+    examples = pd.Series(report.get("examples", {}), name="examples").rename_axis("type").to_frame()
+    dropped = pd.Series(report["dropped"], name="count").rename_axis("reason").to_frame()
+    return {"totals": totals, "agents": agents, "examples": examples, "dropped": dropped}
+
+
+def vehicle_track_speeds(scenes: Sequence[SceneArrays]) -> pd.DataFrame:
+    """One row per vehicle track: scene, map, agent, ego flag, stationary flag,
+    maximum speed over the track (m/s)."""
+    rows = []
+    vehicle = NODE_TYPE_IDS["VEHICLE"]
+    for scene in scenes:
+        is_vehicle = scene.agent_type == vehicle
+        speed = np.linalg.norm(scene.state[is_vehicle][..., 2:4], axis=-1)  # [A_v, T]
+        max_speed = np.nanmax(np.where(np.isfinite(speed), speed, np.nan), axis=1)
+        rows.append(pd.DataFrame({
+            "scene": scene.name, "map_name": scene.map_name, "agent": scene.agent_id[is_vehicle],
+            "is_robot": scene.is_robot[is_vehicle], "stationary": scene.stationary[is_vehicle],
+            "max_speed": max_speed,
+        }))
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(
+        columns=["scene", "map_name", "agent", "is_robot", "stationary", "max_speed"])
+
+
+def speed_shares(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS) -> pd.DataFrame:
+    """Per map and overall: tracks, share with maximum speed 0, share above ``high_speed``."""
+    def shares(group: pd.DataFrame) -> pd.Series:
+        return pd.Series({
+            "vehicle tracks": len(group),
+            "max speed = 0 (stationary)": float((group["max_speed"] == 0).mean()),
+            f"max speed > {high_speed:g} m/s": float((group["max_speed"] > high_speed).mean()),
+        })
+
+    per_map = tracks.groupby("map_name")[["max_speed"]].apply(shares)
+    per_map.loc["all"] = shares(tracks)
+    per_map["vehicle tracks"] = per_map["vehicle tracks"].astype(int)
+    return per_map
+
+
+def plot_track_speeds(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS, bins: int = 40) -> Figure:
+    """Histogram of per-track maximum vehicle speed; stationary tracks (exactly
+    0) in their own bar, the high-speed range shaded."""
+    fig = Figure(figsize=(7.0, 3.6))
+    ax = fig.subplots()
+    speeds = tracks["max_speed"].to_numpy()
+    moving = speeds[speeds > 0]
+    top = max(float(speeds.max(initial=0.0)), high_speed + 1.0)
+    ax.hist(moving, bins=np.linspace(0.0, top, bins + 1), color="tab:blue", label="moving at some time")
+    ax.bar([0.0], [(speeds == 0).sum()], width=top / bins, color="tab:gray", label="stationary (max speed 0)")
+    ax.axvspan(high_speed, top, color="tab:red", alpha=0.12, label=f"> {high_speed:g} m/s")
+    ax.set_xlabel("maximum speed over the track (m/s)")
+    ax.set_ylabel("vehicle tracks")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def map_layers(dataroot: str | Path, location: str, extent: tuple[float, float, float, float],
+               resolution: float = 1.0) -> np.ndarray:
+    """Whole-map raster [3, Y, X] (rows from the south) of road (drivable
+    area, road segments, lanes), walkway and ped_crossing at ``resolution`` px/m
+    over ``extent`` = (x_min, x_max, y_min, y_max) in the global frame."""
+    from riskpred.data.maps import rasterise_scene
+    from riskpred.data.nuscenes import load_map
+
+    nusc_map = load_map(dataroot, location)
+    box_min = np.array([extent[0], extent[2]])
+    box_max = np.array([extent[1], extent[3]])
+    _, pedestrian = rasterise_scene(nusc_map, box_min, box_max, resolution)  # [3, X, Y]: walkway, crossing, road
+    walkway, crossing, road = pedestrian
+    return np.stack([road, walkway, crossing]).swapaxes(1, 2)  # [3, Y, X]
+
+
+def map_image(layers: np.ndarray) -> np.ndarray:
+    """RGB image [Y, X, 3] in [0, 1] of ``map_layers``: road grey, walkway
+    tan, crossings white, background dark."""
+    road, walkway, crossing = (layers > 0)
+    image = np.full(road.shape + (3,), 0.15)
+    image[walkway] = (0.80, 0.72, 0.55)
+    image[road] = (0.55, 0.55, 0.58)
+    image[crossing] = (0.97, 0.97, 0.97)
+    return image
+
+
+def plot_maps(images: dict[str, np.ndarray], extents: dict[str, tuple[float, float, float, float]]) -> Figure:
+    """The maps side by side, north up, in global metres."""
+    fig = Figure(figsize=(5.0 * len(images), 4.2))
+    axes = np.atleast_1d(fig.subplots(1, len(images)))
+    for ax, (name, image) in zip(axes, sorted(images.items())):
+        x0, x1, y0, y1 = extents[name]
+        ax.imshow(image, origin="lower", extent=(x0, x1, y0, y1))
+        ax.set_title(name)
+        ax.grid(False)
+        ax.set_xlabel("x east (m)")
+        ax.set_ylabel("y north (m)")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,42 @@
+"""Claims are checked against the bootstrap interval of the right cell, with the right sign."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from riskpred.report import BootstrapConfig, build_paper_tables
+from riskpred.report.claims import Claim, check_claims, verdict
+from riskpred.results import RESULT_COLUMNS
+
+
+def test_verdict_signs():
+    assert verdict(-0.3, -0.1, improves=True) == "holds"
+    assert verdict(-0.3, -0.1, improves=False) == "contradicted"
+    assert verdict(0.1, 0.3, improves=False) == "holds"
+    assert verdict(-0.1, 0.3, improves=True) == "not resolved"
+    assert verdict(np.nan, np.nan, improves=True) == "not resolved"
+
+
+def _results(shift: float) -> pd.DataFrame:
+    rng = np.random.default_rng(0)
+    n = 400
+    base = {
+        "seed": 0, "node_type": "VEHICLE", "scene": "scene-1", "t": np.arange(n), "agent": "a", "map_name": "m",
+        "x": 0.0, "y": 0.0, "path_length": rng.uniform(0, 30, n), "max_hist_speed": rng.uniform(0, 20, n),
+        "location_weight": rng.uniform(1, 10, n), "horizon_s": 3.0, "ade_ml": 1.0, "kde_nll": 0.0,
+        "ade_best": 0.5, "fde_best": 0.8,
+    }
+    fde = rng.uniform(1.0, 3.0, n)
+    a = pd.DataFrame({**base, "scheme": "baseline", "fde_ml": fde})
+    b = pd.DataFrame({**base, "scheme": "location_risk", "fde_ml": fde + shift + rng.normal(0, 0.01, n)})
+    return pd.concat([a, b])[list(RESULT_COLUMNS)]
+
+
+def test_a_clear_improvement_holds_and_a_regression_is_contradicted():
+    claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
+    boot = BootstrapConfig(n_resamples=300)
+    better = check_claims(build_paper_tables(_results(-0.2), bootstrap=boot), claim)
+    assert better.loc[0, "verdict"] == "holds" and better.loc[0, "examples"] == 400
+    assert np.isclose(better.loc[0, "difference"], -0.2, atol=0.01)
+    worse = check_claims(build_paper_tables(_results(+0.2), bootstrap=boot), claim)
+    assert worse.loc[0, "verdict"] == "contradicted"
