@@ -65,7 +65,7 @@ def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentCon
                 scenes, node_type, data_config, batch_size=cfg.batch_size, shuffle=True,
                 seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
                 frequency_multiplier=cfg.frequency_multiplier, builder=builders[node_type],
-                prefetch=1, timestep_stride=cfg.train_stride,
+                timestep_stride=cfg.train_stride,
             ):
                 yield weight_batch(batch, cfg.scheme, heatmaps)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 
 from riskpred import paths
 
@@ -19,3 +20,13 @@ def shared_data() -> Path:
     if not root.is_dir():
         pytest.skip(f"shared data not found at {root} (set RISKPRED_SHARED_DATA)")
     return root
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One intra-op torch thread: the CI box is small and shared, and more
+    threads than cores slow the model tests down."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

@@ -6,13 +6,7 @@ import torch.distributions as td
 from riskpred.model.gmm import GMM2D
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The CI box is small and shared: one intra-op thread avoids oversubscription."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _random_gmm(shape, K, seed=0, spread=1.0):

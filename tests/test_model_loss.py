@@ -9,13 +9,7 @@ from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The CI box is small and shared: one intra-op thread avoids oversubscription."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _loss(model, batch, seed=3):

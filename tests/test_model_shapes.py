@@ -13,13 +13,7 @@ from riskpred.model.trajectron import Trajectron
 from riskpred.model.dynamics import Unicycle
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The CI box is small and shared: one intra-op thread avoids oversubscription."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.mark.parametrize("preset,node_type,x_size", [

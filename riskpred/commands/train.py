@@ -24,6 +24,12 @@ def register(subparsers) -> None:
     parser.add_argument("--kde-samples", type=int, default=2000, help="samples per test example for KDE NLL")
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
+    parser.add_argument("--no-frequency-multiplier", action="store_true",
+                        help="do not repeat curvy vehicle tracks (Trajectron++ node_freq_mult_train)")
+    parser.add_argument("--train-stride", type=int, default=1,
+                        help="train on the examples of every k-th timestep (default 1: all)")
+    parser.add_argument("--eval-stride", type=int, default=1,
+                        help="evaluate the test examples of every k-th timestep (default 1: all)")
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
     parser.add_argument("--out", required=True, help="output folder")
     parser.set_defaults(func=run)
@@ -35,7 +41,9 @@ def run(args: argparse.Namespace) -> int:
     if args.epochs < 1:
         raise ValueError(f"--epochs: expected >= 1, got {args.epochs}")
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
-                           kde_samples=args.kde_samples, device=args.device, augment=not args.no_augment)
+                           kde_samples=args.kde_samples, device=args.device, augment=not args.no_augment,
+                           frequency_multiplier=not args.no_frequency_multiplier, train_stride=args.train_stride,
+                           eval_stride=args.eval_stride)
     metrics = run_experiment(args.dataroot, args.version, cfg, Path(args.out), fresh=args.fresh)
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(args.out), "scheme": args.scheme, "fde_ml_3s": fde3}))

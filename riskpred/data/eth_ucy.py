@@ -16,7 +16,7 @@ import pandas as pd
 
 from .config import NODE_TYPE_IDS, DataConfig, eth_ucy_config
 from .nuscenes import scene_report
-from .scenes import SceneArrays
+from .scenes import SceneArrays, contiguous_tracks
 from .smoothing import track_states
 
 SPLITS = ("eth", "hotel", "univ", "zara1", "zara2")
@@ -44,16 +44,7 @@ def read_eth_ucy_file(path: Path, name: str, config: DataConfig, counts: Counter
     frame, raw, track = frame[order], raw[order], track.astype(str).to_numpy()[order]
     codes, ids = pd.factorize(track)
     num, num_frames = len(ids), int(frame.max()) + 1
-    n_obs = np.bincount(codes, minlength=num)
-    first = np.full(num, num_frames, np.int64)
-    last = np.full(num, -1, np.int64)
-    np.minimum.at(first, codes, frame)
-    np.maximum.at(last, codes, frame)
-    too_short = n_obs < 2
-    gap = ~too_short & (last - first + 1 != n_obs)
-    counts["agent_fewer_than_2_annotations"] += int(too_short.sum())
-    counts["agent_gap_in_frames"] += int(gap.sum())
-    keep = ~(too_short | gap)
+    first, last, keep = contiguous_tracks(codes, frame, num, num_frames, counts)
     if not keep.any():
         counts["scene_without_agents"] += 1
         return None

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from .config import NODE_TYPE_IDS, DataConfig
 from .maps import rasterise_scene
-from .scenes import ROLE_MOVING_VEHICLE, ROLE_OTHER, ROLE_VRU, SceneArrays
+from .scenes import ROLE_MOVING_VEHICLE, ROLE_OTHER, ROLE_VRU, SceneArrays, contiguous_tracks
 from .smoothing import track_states
 
 TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose",
@@ -232,16 +232,7 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
     codes, agent_keys = pd.factorize(rows["agent"])  # first-appearance order, as pd.unique
     frame = rows["frame"].to_numpy()
     num = len(agent_keys)
-    n_obs = np.bincount(codes, minlength=num)
-    first = np.full(num, num_frames, np.int64)
-    last = np.full(num, -1, np.int64)
-    np.minimum.at(first, codes, frame)
-    np.maximum.at(last, codes, frame)
-    too_short = n_obs < 2
-    gap = ~too_short & (last - first + 1 != n_obs)
-    counts["agent_fewer_than_2_annotations"] += int(too_short.sum())
-    counts["agent_gap_in_frames"] += int(gap.sum())
-    keep = ~(too_short | gap)
+    first, last, keep = contiguous_tracks(codes, frame, num, num_frames, counts)
     if not keep.any():
         counts["scene_without_agents"] += 1
         return None

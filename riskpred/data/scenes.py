@@ -109,3 +109,22 @@ def load_scene(path: str | os.PathLike) -> SceneArrays:
                 value = float(value)
             kwargs[f.name] = value
     return SceneArrays(**kwargs)
+
+
+def contiguous_tracks(codes: np.ndarray, frame: np.ndarray, num_agents: int, num_frames: int,
+                      counts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First and last frame [A] of each agent's observations (``codes`` [M]
+    agent index, ``frame`` [M]) and which agents to keep [A]: at least two
+    observations and no gap (Trajectron++'s rule). The drops are added to
+    ``counts`` (a Counter) under ``agent_fewer_than_2_annotations`` and
+    ``agent_gap_in_frames``."""
+    n_obs = np.bincount(codes, minlength=num_agents)
+    first = np.full(num_agents, num_frames, np.int64)
+    last = np.full(num_agents, -1, np.int64)
+    np.minimum.at(first, codes, frame)
+    np.maximum.at(last, codes, frame)
+    too_short = n_obs < 2
+    gap = ~too_short & (last - first + 1 != n_obs)
+    counts["agent_fewer_than_2_annotations"] += int(too_short.sum())
+    counts["agent_gap_in_frames"] += int(gap.sum())
+    return first, last, ~(too_short | gap)

@@ -1,0 +1,66 @@
+"""`riskpred train` end to end on a tiny nuScenes-schema dataroot: it trains,
+evaluates on the test split and writes the files other tools read."""
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from nuscenes_fixture import FixtureAgent, FixtureScene, straight, write_nuscenes_fixture
+from riskpred import cli
+from riskpred.results import RESULT_COLUMNS
+
+T = 14
+VERSION = "v0.1-trainfix"
+
+
+def _scene(name: str, x0: float) -> FixtureScene:
+    agents = [
+        FixtureAgent("vehicle.car", range(T), straight(x0 + 10, 196, 6, 0, T)),
+        FixtureAgent("vehicle.car", range(T), straight(x0 + 40, 204, -5, 0.2, T)),
+        FixtureAgent("human.pedestrian.adult", range(T), straight(x0 + 20, 214, 1.2, -0.3, T),
+                     attribute="pedestrian.moving"),
+        FixtureAgent("human.pedestrian.adult", range(T), straight(x0 + 25, 186, 0.2, 1.0, T),
+                     attribute="pedestrian.moving"),
+    ]
+    return FixtureScene(name, T, straight(x0, 200, 5, 0, T), agents=agents)
+
+
+@pytest.fixture(scope="module")
+def dataroot(tmp_path_factory):
+    root = tmp_path_factory.mktemp("trainfix")
+    splits = {"train": ["scene-9101"], "test": ["scene-9102"]}
+    return write_nuscenes_fixture(root, [_scene("scene-9101", 200), _scene("scene-9102", 260)], VERSION,
+                                  splits=splits)
+
+
+def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    args = ["train", "--dataroot", str(dataroot), "--version", VERSION, "--scheme", "location_risk",
+            "--epochs", "1", "--kde-samples", "10", "--out", str(out)]
+    assert cli.main(args) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["scheme"] == "location_risk" and set(last["fde_ml_3s"]) == {"VEHICLE", "PEDESTRIAN"}
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["epoch_losses"]) == 1
+    assert metrics["most_likely_mode"] == "most_likely_z" and metrics["test_split"] == "test"
+    for node_type in ("VEHICLE", "PEDESTRIAN"):
+        per_horizon = metrics["by_node_type"][node_type]
+        assert set(per_horizon) == {"1s", "2s", "3s", "4s"}
+        assert per_horizon["4s"]["fde_ml"] >= per_horizon["1s"]["fde_ml"] >= 0
+    table = pd.read_csv(out / "per_example.csv")
+    assert set(RESULT_COLUMNS) <= set(table.columns)
+    assert (table["scheme"] == "location_risk").all() and table["scene"].eq("scene-9102").all()
+    config = json.loads((out / "config.json").read_text())
+    assert config["experiment"]["scheme"] == "location_risk"
+    # a second call resumes the finished run: same losses, no retraining
+    assert cli.main(args) == 0
+    again = json.loads((out / "metrics.json").read_text())
+    assert again["epoch_losses"] == metrics["epoch_losses"]
+
+
+def test_train_rejects_bad_epochs(capsys):
+    assert cli.main(["train", "--epochs", "0", "--out", "unused"]) == 2
+    assert "--epochs" in capsys.readouterr().err
