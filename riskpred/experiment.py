@@ -15,6 +15,7 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
+from riskpred import distributed
 from riskpred.data.config import DataConfig, nuscenes_config
 from riskpred.datasets import dataset_location, experiment_splits, load_scenes, location_heatmaps, map_extents
 from riskpred.data.examples import ExampleBuilder, iterate_batches
@@ -57,16 +58,20 @@ class ExperimentConfig:
 
 def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentConfig, builders):
     """Epoch -> batches: every node type's training batches in turn (as the
-    original trains one node type's loader after the other), weighted."""
+    original trains one node type's loader after the other), weighted. Under
+    torchrun each rank gets its share of the same global batches."""
+    info = distributed.current()
 
     def epoch_batches(epoch: int) -> Iterator:
         for offset, node_type in enumerate(cfg.node_types):
-            for batch in iterate_batches(
-                scenes, node_type, data_config, batch_size=cfg.batch_size, shuffle=True,
-                seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
-                frequency_multiplier=cfg.frequency_multiplier, builder=builders[node_type],
-                timestep_stride=cfg.train_stride,
-            ):
+            kwargs = dict(batch_size=cfg.batch_size, shuffle=True, seed=cfg.seed * 1000 + epoch * 10 + offset,
+                          augment=cfg.augment, frequency_multiplier=cfg.frequency_multiplier,
+                          timestep_stride=cfg.train_stride)
+            if info is None:
+                batches = iterate_batches(scenes, node_type, data_config, builder=builders[node_type], **kwargs)
+            else:
+                batches = distributed.iterate_shard(builders[node_type], info.rank, info.world_size, **kwargs)
+            for batch in batches:
                 yield weight_batch(batch, cfg.scheme, heatmaps)
 
     return epoch_batches
@@ -85,7 +90,8 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
     train_cfg = TrainConfig.int_ee_me(epochs=cfg.epochs, seed=cfg.seed)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "experiment.json").write_text(json.dumps(cfg.to_dict(), indent=1, sort_keys=True, default=str))
+    if distributed.is_rank_zero():
+        (out_dir / "experiment.json").write_text(json.dumps(cfg.to_dict(), indent=1, sort_keys=True, default=str))
     return train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
                  device=cfg.device, progress=progress)
 

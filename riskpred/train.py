@@ -17,6 +17,12 @@ annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
 config. ``train(..., resume=True)`` continues from the newest checkpoint; on
 CPU the result equals an uninterrupted run when ``batches(epoch)`` yields the
 same batches (or draws its shuffling from the restored RNGs).
+
+Under ``torchrun`` (a process group of more than one rank is initialised),
+``batches`` yields this rank's share of every global batch
+(``riskpred.distributed``) and the steps equal single-process steps on the
+global batches; only rank 0 writes files, the checkpoint adds every rank's
+RNG state (``rng_by_rank``) and every rank resumes from the same checkpoint.
 """
 from __future__ import annotations
 
@@ -34,6 +40,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from . import distributed
 from .data.batch import Batch
 from .model.config import ModelConfig
 from .model.trajectron import Trajectron
@@ -145,7 +152,8 @@ def make_optimizers(model: Trajectron, cfg: TrainConfig):
     return opts, scheds
 
 
-def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, history, config: dict) -> None:
+def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, history, config: dict,
+                    rng_by_rank: list | None = None) -> None:
     state = {
         "epoch": epoch,
         "model": model.state_dict(),
@@ -155,6 +163,8 @@ def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, his
         "history": history,
         "config": config,
     }
+    if rng_by_rank is not None:
+        state["rng_by_rank"] = rng_by_rank
     _atomic_write_bytes(path, lambda f: torch.save(state, f))
 
 
@@ -166,12 +176,18 @@ def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
 
 
 # -------------------------------------------------------------------- loop
-def train_step(model: Trajectron, batch: Batch, opts, scheds, grad_clip: float | None) -> dict[str, torch.Tensor]:
-    """One optimisation step on one batch (of one node type)."""
+def train_step(model: Trajectron, batch: Batch, opts, scheds, grad_clip: float | None,
+               replicas: dict[str, nn.Module] | None = None) -> dict[str, torch.Tensor]:
+    """One optimisation step on one batch (of one node type); with DDP
+    ``replicas`` (``distributed.wrap_node_models``) ``batch`` is this rank's
+    share of a global batch and the parts are the global batch's."""
     nt = batch.node_type
     model.step_annealers(nt)
     opts[nt].zero_grad(set_to_none=True)
-    loss, parts = model.loss(batch)
+    if replicas is None:
+        loss, parts = model.loss(batch)
+    else:
+        loss, parts = distributed.replica_loss(replicas, model, batch)
     loss.backward()
     if grad_clip is not None:
         nn.utils.clip_grad_value_(model.node_model(nt).parameters(), grad_clip)
@@ -193,9 +209,13 @@ def train(
 
     ``batches`` is either a function ``epoch (1-based) -> iterable of Batch``
     or a re-iterable collection of batches (the same every epoch). Batches may
-    mix node types; each uses its node type's optimizer and annealers."""
+    mix node types; each uses its node type's optimizer and annealers.
+    Under torchrun each rank passes its shares of the global batches (see
+    the module docstring)."""
     out_dir = Path(out_dir)
     device = torch.device(device)
+    dist_info = distributed.current()
+    writer_rank = dist_info is None or dist_info.rank == 0
     config = resolved_config(model.cfg, cfg)
     config_path = out_dir / "config.json"
     model.to(device)
@@ -213,14 +233,23 @@ def train(
             o.load_state_dict(state["optimizers"][k])
             scheds[k].load_state_dict(state["schedulers"][k])
         history = list(state["history"])
-        _set_rng_state(state["rng"])
         start_epoch = state["epoch"] + 1
+        if dist_info is None:
+            _set_rng_state(state["rng"])
+        elif len(state.get("rng_by_rank", ())) == dist_info.world_size:
+            _set_rng_state(state["rng_by_rank"][dist_info.rank])
+        else:
+            warnings.warn(f"{ckpt}: saved without RNG states for {dist_info.world_size} ranks; "
+                          f"each rank reseeds from (seed, epoch, rank)")
+            seed_everything(cfg.seed + 1000 * start_epoch + dist_info.rank)
     else:
-        seed_everything(cfg.seed)
-    write_json(config_path, config)
+        seed_everything(cfg.seed + (dist_info.rank if dist_info else 0))  # dropout differs per rank
+    replicas = distributed.wrap_node_models(model, device) if dist_info else None
+    if writer_rank:
+        write_json(config_path, config)
 
     writer = None
-    if cfg.tensorboard:
+    if cfg.tensorboard and writer_rank:
         try:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -234,9 +263,9 @@ def train(
         epoch_batches = batches(epoch) if callable(batches) else batches
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
-        bar = tqdm(epoch_batches, desc=f"epoch {epoch}", disable=not progress, leave=False)
+        bar = tqdm(epoch_batches, desc=f"epoch {epoch}", disable=not (progress and writer_rank), leave=False)
         for batch in bar:
-            parts = train_step(model, batch.to(device), opts, scheds, cfg.grad_clip)
+            parts = train_step(model, batch.to(device), opts, scheds, cfg.grad_clip, replicas)
             nt = batch.node_type
             loss = float(parts["loss"])
             sums[nt] = sums.get(nt, 0.0) + loss
@@ -249,8 +278,11 @@ def train(
                 writer.add_scalar(f"{nt}/train/learning_rate", scheds[nt].get_last_lr()[0], step)
         history.append({nt: sums[nt] / counts[nt] for nt in sums})
         last = checkpoint_path(out_dir, epoch)
-        save_checkpoint(last, epoch, model, opts, scheds, history, config)
-        write_json(out_dir / "train_log.json", {"epoch_losses": history})
+        rng_by_rank = distributed.gather_objects(_rng_state()) if dist_info else None
+        if writer_rank:
+            save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank)
+            write_json(out_dir / "train_log.json", {"epoch_losses": history})
+        distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
     if writer is not None:
         writer.close()
     return TrainResult(epoch_losses=history, last_checkpoint=last)

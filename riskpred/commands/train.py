@@ -1,8 +1,13 @@
-"""``riskpred train``: train one weight scheme, evaluate it on the test split."""
+"""``riskpred train``: train one weight scheme, evaluate it on the test split.
+
+Under ``torchrun --nproc_per_node=N`` (``WORLD_SIZE`` > 1) the training is
+data-parallel (``riskpred.distributed``: one GPU per rank with NCCL for a
+CUDA ``--device``, gloo processes on CPU); rank 0 then evaluates alone."""
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from pathlib import Path
 
 from riskpred.risk import WeightScheme
@@ -14,7 +19,9 @@ def register(subparsers) -> None:
         description="Train on the train split of a nuScenes-format dataroot (the embedded sample city when "
                     "--dataroot is not given), evaluate on its test split, and write DIR/metrics.json "
                     "(loss per epoch; most-likely FDE, best-of-N and KDE NLL per horizon and agent type), "
-                    "DIR/per_example.csv and DIR/config.json.")
+                    "DIR/per_example.csv and DIR/config.json. Launched by torchrun --nproc_per_node=N, "
+                    "the training runs data-parallel on N ranks (--batch-size is the global batch) and "
+                    "rank 0 evaluates.")
     parser.add_argument("--dataroot", default=None, help="nuScenes-format dataroot (default: the sample city)")
     parser.add_argument("--version", default="v1.0-sumo", help="version folder, e.g. v1.0-mini")
     parser.add_argument("--scheme", default="baseline", choices=[s.value for s in WeightScheme])
@@ -36,6 +43,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from riskpred import distributed
     from riskpred.experiment import ExperimentConfig, run_experiment
 
     if args.epochs < 1:
@@ -44,7 +52,55 @@ def run(args: argparse.Namespace) -> int:
                            kde_samples=args.kde_samples, device=args.device, augment=not args.no_augment,
                            frequency_multiplier=not args.no_frequency_multiplier, train_stride=args.train_stride,
                            eval_stride=args.eval_stride)
+    if distributed.launched_by_torchrun():
+        if not _train_under_torchrun(args, cfg):
+            return 0  # ranks other than 0: training done, rank 0 evaluates
+        args.fresh = False  # rank 0 already discarded the earlier run before training
     metrics = run_experiment(args.dataroot, args.version, cfg, Path(args.out), fresh=args.fresh)
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(args.out), "scheme": args.scheme, "fde_ml_3s": fde3}))
     return 0
+
+
+def _train_under_torchrun(args: argparse.Namespace, cfg) -> bool:
+    """Data-parallel training into ``args.out`` (the folders and files of
+    ``run_experiment``); True on rank 0, which then evaluates the trained model
+    with ``run_experiment`` (it finds the finished checkpoints and resumes them)."""
+    import dataclasses
+
+    from riskpred import distributed
+    from riskpred.experiment import train_scheme
+
+    info = distributed.init_from_env(args.device)
+    try:
+        # rank 0 first: it builds the caches (sample city, scene arrays) and the heatmaps; the others read them
+        if info.rank == 0:
+            inputs = _training_inputs(args, write=True)
+        distributed.barrier()
+        if info.rank != 0:
+            inputs = _training_inputs(args, write=False)
+        rank_cfg = dataclasses.replace(cfg, device=distributed.rank_device(args.device, info))
+        train_scheme(*inputs, rank_cfg, Path(args.out) / "checkpoints")
+    finally:
+        distributed.shutdown()
+    return info.rank == 0
+
+
+def _training_inputs(args: argparse.Namespace, write: bool):
+    """(training scenes, heatmaps) as ``run_experiment`` makes them; ``write``:
+    discard an earlier run (``--fresh``) and write ``heatmaps.npz`` if absent."""
+    from riskpred.datasets import dataset_location, experiment_splits, load_scenes, location_heatmaps, map_extents
+    from riskpred.risk import load_heatmaps, save_heatmaps
+
+    out = Path(args.out)
+    if write and args.fresh and out.exists():
+        shutil.rmtree(out)
+    root, version = dataset_location(args.dataroot, args.version)
+    train_split, test_split = experiment_splits(root, version)
+    train_scenes, _ = load_scenes(root, version, train_split)
+    heatmap_path = out / "heatmaps.npz"
+    if write and not heatmap_path.is_file():
+        test_scenes, _ = load_scenes(root, version, test_split)
+        extents = map_extents(root, [s.map_name for s in train_scenes + test_scenes])
+        save_heatmaps(location_heatmaps(train_scenes, extents), heatmap_path)
+    return train_scenes, load_heatmaps(heatmap_path)

@@ -18,6 +18,7 @@ relaxed sampler of the original CVAE (temperature annealed), available as
 from __future__ import annotations
 
 import itertools
+from typing import Callable
 
 import torch
 
@@ -43,19 +44,27 @@ def kl_categorical(log_q: torch.Tensor, log_p: torch.Tensor) -> torch.Tensor:
     return torch.where(q > 0, q * (log_q - log_p), torch.zeros_like(q)).sum(-1)
 
 
-def kl_free_bits(log_q: torch.Tensor, log_p: torch.Tensor, kl_min: float) -> torch.Tensor:
+def batch_mean(x: torch.Tensor) -> torch.Tensor:
+    """Mean over the batch dim: [B, ...] -> [...]. (Data-parallel training
+    passes a mean over the examples of all ranks instead.)"""
+    return x.mean(dim=0)
+
+
+def kl_free_bits(log_q: torch.Tensor, log_p: torch.Tensor, kl_min: float,
+                 mean: Callable[[torch.Tensor], torch.Tensor] = batch_mean) -> torch.Tensor:
     """Scalar: sum over N of max(kl_min, batch-mean KL). Inputs [B, N, K]."""
-    kl = kl_categorical(log_q, log_p).mean(dim=0)  # mean over B -> [N]
+    kl = mean(kl_categorical(log_q, log_p))  # mean over B -> [N]
     if kl_min > 0:
         kl = torch.clamp(kl, min=kl_min)
     return kl.sum()
 
 
-def mutual_information(log_p: torch.Tensor) -> torch.Tensor:
+def mutual_information(log_p: torch.Tensor,
+                       mean: Callable[[torch.Tensor], torch.Tensor] = batch_mean) -> torch.Tensor:
     """Scalar: H(batch-mean p) - mean H(p), summed over N. Input [B, N, K]."""
-    p_mean = log_p.exp().mean(dim=0)  # [N, K]
+    p_mean = mean(log_p.exp())  # [N, K]
     h_marginal = -(p_mean * torch.log(p_mean.clamp(min=1e-38))).sum(-1)  # [N]
-    return (h_marginal - entropy(log_p).mean(dim=0)).sum()
+    return (h_marginal - mean(entropy(log_p))).sum()
 
 
 def all_one_hot(N: int, K: int, device=None, dtype=torch.float32) -> torch.Tensor:

@@ -30,6 +30,8 @@ Prediction modes (named explicitly, see METHOD_NOTES):
 """
 from __future__ import annotations
 
+from typing import Callable
+
 from dataclasses import dataclass
 
 import torch
@@ -45,6 +47,7 @@ from .gmm import GMM2D
 from .history import NodeHistoryEncoder
 from .latent import (
     all_one_hot,
+    batch_mean,
     gumbel_softmax_sample,
     kl_free_bits,
     latent_logits,
@@ -183,7 +186,11 @@ class NodeCVAE(nn.Module):
         return GMM2D.from_params(lp, arrange(steps.mus), arrange(steps.log_sigmas), arrange(steps.corrs))
 
     # ----------------------------------------------------------------- loss
-    def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def loss(self, batch: Batch, mean: Callable[[torch.Tensor], torch.Tensor] = batch_mean
+             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Negative weighted ELBO of ``batch``. ``mean`` takes the batch means of
+        the KL and mutual-information terms (data-parallel training passes a
+        mean over every rank's examples)."""
         cfg = self.cfg
         ann = Annealed.at(cfg, int(self.annealer_step))
         clip = ann.z_logit_clip if self.training else None
@@ -210,8 +217,8 @@ class NodeCVAE(nn.Module):
         w = w.to(ll.dtype)
         denom = B if cfg.loss_normalisation == "batch" else w.sum().clamp(min=1e-12)
         log_lik = (w * ll).sum() / denom
-        kl = kl_free_bits(log_q, log_p, cfg.kl_min)
-        mi = mutual_information(log_p)
+        kl = kl_free_bits(log_q, log_p, cfg.kl_min, mean)
+        mi = mutual_information(log_p, mean)
         loss = -(log_lik - ann.kl_weight * kl + mi)
         parts = {
             "loss": loss.detach(),
