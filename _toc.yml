@@ -11,6 +11,7 @@ parts:
         sections:
           - glob: notebooks/03_experiment_*
       - file: notebooks/04_results
+      - file: notebooks/05_released_models
   - caption: Using riskpred
     chapters:
       - file: nuscenes

@@ -74,6 +74,7 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
         runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_{scheme.replace('+', '_plus_')}.ipynb",
                                 {"scheme": scheme, "seed": first}))
     runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb"))
+    runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb"))
     return tuple(runs)
 
 

@@ -12,6 +12,8 @@ COMMAND_MODULES = (
     "sample_city",
     "preprocess",
     "train",
+    "import_weights",
+    "evaluate",
     "book",
 )
 

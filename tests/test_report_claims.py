@@ -40,3 +40,17 @@ def test_a_clear_improvement_holds_and_a_regression_is_contradicted():
     assert np.isclose(better.loc[0, "difference"], -0.2, atol=0.01)
     worse = check_claims(build_paper_tables(_results(+0.2), bootstrap=boot), claim)
     assert worse.loc[0, "verdict"] == "contradicted"
+
+
+def test_a_difference_inside_the_seed_spread_is_not_a_finding():
+    results = _results(-0.05)
+    rng = np.random.default_rng(1)
+    extra = results[results["scheme"] == "baseline"].copy()
+    extra["seed"] = 1
+    extra["fde_ml"] = extra["fde_ml"] + 0.3 + rng.normal(0, 0.01, len(extra))  # a seed 0.3 m worse
+    results = pd.concat([results, extra], ignore_index=True)
+    claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
+    tables = build_paper_tables(results, bootstrap=BootstrapConfig(n_resamples=300))
+    out = check_claims(tables, claim, results=results)
+    assert out.loc[0, "verdict"] == "within seed noise"
+    assert np.isclose(out.loc[0, "baseline_seed_std"], 0.3 / np.sqrt(2), atol=0.01)

@@ -17,4 +17,9 @@ parameters:
   kde_samples: 50
   results_dir: cache/experiments/ci
   bootstrap_resamples: 500
-notebooks: {}
+notebooks:                              # per-notebook overrides
+  05_released_models:
+    eval_stride: 4
+    kde_samples: 50
+    bootstrap_resamples: 300
+    eth_ucy_scenes: [eth, hotel, zara1, zara2]

@@ -7,7 +7,7 @@ parameters:
   version: v1.0-sumo                      # dataset version folder
   city_seed: 0                            # sample-city seed
   device: cpu                             # torch device
-  epochs: 2                               # training epochs per run
+  epochs: 3                               # training epochs per run
   frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
   train_stride: 3               # train on every 3rd timestep's examples
   eval_stride: 2                # evaluate the test examples of every 2nd timestep
@@ -15,4 +15,8 @@ parameters:
   kde_samples: 100                        # samples per test example for KDE NLL (the paper: 2000)
   results_dir: cache/experiments/quick    # where the runs of this profile go
   bootstrap_resamples: 2000               # paired-bootstrap resamples per table cell
-notebooks: {}
+notebooks:                              # per-notebook overrides
+  05_released_models:
+    eval_stride: 4
+    kde_samples: 50
+    bootstrap_resamples: 500

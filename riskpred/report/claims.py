@@ -6,6 +6,12 @@ for FDE and KDE NLL, so an improvement is a negative difference). The
 verdict comes from the paired-bootstrap interval of that difference:
 ``holds`` when the interval lies on the claimed side of 0, ``contradicted``
 when it lies on the other side, ``not resolved`` when it contains 0.
+
+The bootstrap interval only knows the noise of drawing test examples, not
+that of training: a model trained with another seed differs too. When the
+baseline was trained with several seeds, a difference no larger than
+``noise_factor`` times the standard deviation of the baseline's cell mean
+over its seeds is reported as ``within seed noise`` whatever its interval.
 """
 from __future__ import annotations
 
@@ -14,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from riskpred.report.tables import PaperTable
+from riskpred.report.slices import SliceConfig, per_example, slice_masks
+from riskpred.report.tables import TABLE_SPECS, PaperTable
 
 
 @dataclass(frozen=True)
@@ -43,9 +50,14 @@ PAPER_CLAIMS = (
 )
 
 
-def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPER_CLAIMS) -> pd.DataFrame:
+def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPER_CLAIMS,
+                 results: pd.DataFrame | None = None, config: SliceConfig | None = None,
+                 noise_factor: float = 2.0) -> pd.DataFrame:
     """One row per claim: the measured difference, its interval, the matched
-    example count and the verdict (claims whose cell is absent are skipped)."""
+    example count, the baseline's seed spread in that cell (with ``results``
+    holding several baseline seeds) and the verdict. Claims whose cell is
+    absent are skipped."""
+    spread = baseline_seed_spread(results, claims, config) if results is not None else {}
     rows = []
     for claim in claims:
         table = tables.get(claim.table)
@@ -56,10 +68,37 @@ def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPE
         low = float(table.ci_low.loc[claim.scheme, column])
         high = float(table.ci_high.loc[claim.scheme, column])
         n = int(table.diff_counts.loc[claim.scheme, column])
+        seed_std = spread.get(claim, np.nan)
+        result = verdict(low, high, claim.improves)
+        if np.isfinite(seed_std) and abs(diff) <= noise_factor * seed_std:
+            result = "within seed noise"
         rows.append({"claim": claim.text, "horizon_s": claim.horizon_s, "slice": claim.slice, "examples": n,
-                     "difference": diff, "ci_low": low, "ci_high": high,
-                     "verdict": verdict(low, high, claim.improves)})
+                     "difference": diff, "ci_low": low, "ci_high": high, "baseline_seed_std": seed_std,
+                     "verdict": result})
     return pd.DataFrame(rows)
+
+
+def baseline_seed_spread(results: pd.DataFrame, claims: tuple[Claim, ...] = PAPER_CLAIMS,
+                         config: SliceConfig | None = None) -> dict[Claim, float]:
+    """Standard deviation over the baseline's seeds of its mean in each
+    claim's cell (empty with fewer than two seeds)."""
+    config = config or SliceConfig()
+    base = results[results["scheme"] == config.baseline]
+    seeds = sorted(base["seed"].unique())
+    if len(seeds) < 2:
+        return {}
+    per_seed = base.assign(scheme=[f"seed{s}" for s in base["seed"]])  # one pseudo-scheme per seed
+    specs = {spec.key: spec for spec in TABLE_SPECS}
+    spread = {}
+    for claim in claims:
+        spec = specs[claim.table]
+        examples = per_example(per_seed, spec.metric, spec.node_type, claim.horizon_s)
+        mask = slice_masks(examples, spec.node_type, spec.kind, config).get(claim.slice)
+        if mask is None or not mask.any():
+            continue
+        means = [examples.loc[mask, f"seed{s}"].mean() for s in seeds]
+        spread[claim] = float(np.std(means, ddof=1))
+    return spread
 
 
 def verdict(low: float, high: float, improves: bool) -> str:

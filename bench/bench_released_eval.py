@@ -1,0 +1,66 @@
+"""Wall time of the ETH/UCY most-likely evaluation with the released weights.
+
+The original's pedestrian "most likely" (mode of the full 25-latent mixture,
+0.01 grid searched in a Python loop per agent and step) took 80-105 s for
+zara1's 2,356 test agents on this machine (shared/data/trajectron_weights/
+README.md); riskpred's vectorised search is timed here on the same split,
+end to end (data loading, batching, prediction, errors), and checked against
+the original's per-agent reference where one exists.
+
+    .venv/bin/python bench/bench_released_eval.py [--scenes zara1 eth] [--threads 1] [--repeats 3]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+
+import torch
+
+from riskpred import paths
+from riskpred.eth_ucy_eval import EthUcyEvalConfig, compare_to_reference, evaluate_eth_ucy
+from riskpred.experiment import load_trained
+from riskpred.model.import_weights import import_released_models
+
+ORIGINAL_SECONDS = {"eth": "21", "zara1": "80-105", "zara2": "305"}  # the README's measurements
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", nargs="+", default=["zara1"])
+    ap.add_argument("--mode", default="full_dist_mode", choices=["full_dist_mode", "most_likely_z"])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    weights = paths.shared_data() / "trajectron_weights"
+    if not weights.is_dir():
+        raise SystemExit(f"released weights not found at {weights} (set RISKPRED_SHARED_DATA)")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = import_released_models(weights, tmp, args.scenes)
+        for scene in args.scenes:
+            model = load_trained(dirs[scene], args.device)
+            cfg = EthUcyEvalConfig(mode=args.mode, device=args.device)
+            times, table = [], None
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                table = evaluate_eth_ucy(model, scene, cfg, progress=False)
+                times.append(time.perf_counter() - t0)
+            ref = weights / "reference" / f"ml_{scene}.csv"
+            share = compare_to_reference(table, ref)["share_fde_within_tol"] if ref.is_file() else float("nan")
+            rows.append((scene, len(table), min(times), statistics.median(times), max(times),
+                         ORIGINAL_SECONDS.get(scene, "-"), share))
+    print(f"mode {args.mode}, torch threads {args.threads}, device {args.device}, {args.repeats} repeats")
+    print(f"{'scene':8s} {'agents':>7s} {'min s':>8s} {'median s':>9s} {'max s':>8s} {'original s':>11s} "
+          f"{'speed-up':>9s} {'FDE<=0.02':>10s}")
+    for scene, n, lo, med, hi, orig, share in rows:
+        base = float(orig.split("-")[0]) if orig != "-" else float("nan")
+        print(f"{scene:8s} {n:7d} {lo:8.2f} {med:9.2f} {hi:8.2f} {orig:>11s} {base / med:8.1f}x {share:10.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

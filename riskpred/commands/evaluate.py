@@ -1,0 +1,78 @@
+"""``riskpred evaluate``: per-agent most-likely errors of a checkpoint on an ETH/UCY test split."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    from riskpred.eth_ucy_eval import ETH_UCY_MODES
+    from riskpred.data.eth_ucy import SPLITS
+
+    parser = subparsers.add_parser(
+        "evaluate", help="evaluate a checkpoint on an ETH/UCY test split (the original's protocol)",
+        description="Predict 12 steps (4.8 s) for every agent of the test split with >= 7 history and 12 future "
+                    "steps, and write DIR/per_example.csv (scene, [file,] t, node, ade, fde, pred_x_last, "
+                    "pred_y_last [, ade_best, fde_best, kde_nll]) and DIR/metrics.json (means, agent count, "
+                    "mode, checkpoint, timing). univ's test split has two files: its key is (file, t, node).")
+    parser.add_argument("--checkpoint", required=True, help="checkpoint directory (riskpred train / import-weights)")
+    parser.add_argument("--eth-ucy", required=True, choices=SPLITS, metavar="SCENE",
+                        help=f"test split: one of {', '.join(SPLITS)}")
+    parser.add_argument("--mode", default="full_dist_mode", choices=ETH_UCY_MODES,
+                        help="most-likely mode: full_dist_mode (the original's pedestrian 'most likely') "
+                             "or most_likely_z (its nuScenes one)")
+    parser.add_argument("--eth-ucy-root", default=None,
+                        help="ETH/UCY folder (default: $RISKPRED_SHARED_DATA/eth_ucy)")
+    parser.add_argument("--best-of", type=int, default=0, help="also best-of-N ADE/FDE (the original: 20)")
+    parser.add_argument("--kde-samples", type=int, default=0, help="also KDE NLL from N samples (the original: 2000)")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda ...")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.set_defaults(func=run)
+
+
+def _write_csv(table, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        table.to_csv(tmp, index=False)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    from riskpred.eth_ucy_eval import EthUcyEvalConfig, summary, timed_evaluation
+    from riskpred.experiment import load_trained
+    from riskpred.train import latest_checkpoint, write_json
+
+    import torch
+
+    if args.threads < 0:
+        raise ValueError(f"--threads: expected >= 0, got {args.threads}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    checkpoint = Path(args.checkpoint)
+    model = load_trained(checkpoint, args.device)
+    if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
+        raise ValueError(f"--checkpoint {checkpoint}: not an ETH/UCY model (expected PEDESTRIAN at dt 0.4 s, "
+                         f"got {list(model.node_models)} at dt {model.cfg.dt})")
+    cfg = EthUcyEvalConfig(mode=args.mode, batch_size=args.batch_size, best_of=args.best_of,
+                           kde_samples=args.kde_samples, seed=args.seed, device=args.device)
+    table, seconds = timed_evaluation(model, args.eth_ucy, cfg, args.eth_ucy_root)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_csv(table, out / "per_example.csv")
+    metrics = {**summary(table, args.mode), "scene": args.eth_ucy, "checkpoint": str(latest_checkpoint(checkpoint)),
+               "seconds": seconds, "best_of": args.best_of, "kde_samples": args.kde_samples,
+               "min_history": cfg.min_history, "min_future": cfg.min_future, "horizon": cfg.horizon}
+    write_json(out / "metrics.json", metrics)
+    print(json.dumps({k: metrics[k] for k in ("scene", "mode", "agents", "ade", "fde", "seconds")}))
+    return 0
