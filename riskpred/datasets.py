@@ -37,16 +37,18 @@ def dataset_location(dataroot: str | None, version: str, seed: int = 0) -> tuple
 
 
 def load_scenes(dataroot: Path, version: str, split: str, config: DataConfig | None = None,
-                cache_root: Path | None = None) -> tuple[list[SceneArrays], dict]:
+                cache_root: Path | None = None, progress: bool = False) -> tuple[list[SceneArrays], dict]:
     """Scene arrays of one split (cached, keyed by the preprocessing config
-    and the source) and the report of what was loaded and dropped."""
+    and the source) and the report of what was loaded and dropped. No
+    progress bar by default: a notebook's output must not depend on whether
+    the cache was already there."""
     from riskpred.data.nuscenes import load_nuscenes
 
     config = config or nuscenes_config()
     source = {"dataset": "nuscenes", "dataroot": str(dataroot), "version": version, "scenes": split}
     scenes, report, _ = cached_scene_set(
         cache_root or paths.cache_dir() / "scenes", config, source,
-        lambda: load_nuscenes(dataroot, version, split, config),
+        lambda: load_nuscenes(dataroot, version, split, config, progress=progress),
     )
     return scenes, report
 
