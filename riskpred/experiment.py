@@ -4,7 +4,6 @@ train`` call these functions; each step reads what the one before it wrote."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.results import RESULT_COLUMNS, write_results
 from riskpred.risk import RiskHeatmap, load_heatmaps, location_weights, save_heatmaps, weight_batch
-from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train
+from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train, write_json
 
 
 # ----------------------------------------------------------------- training
@@ -91,7 +90,7 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if distributed.is_rank_zero():
-        (out_dir / "experiment.json").write_text(json.dumps(cfg.to_dict(), indent=1, sort_keys=True, default=str))
+        write_json(out_dir / "experiment.json", cfg.to_dict())
     return train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
                  device=cfg.device, progress=progress)
 
@@ -207,8 +206,8 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
                     "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,
                     "dataroot": str(root), "version": version, "test_split": test_split,
                     "train_scenes": len(train_scenes), "test_scenes": len(test_scenes)})
-    _write_json(out_dir / "metrics.json", metrics)
-    _write_json(out_dir / "config.json", {"experiment": cfg.to_dict(), "data": nuscenes_config().to_dict()})
+    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / "config.json", {"experiment": cfg.to_dict(), "data": nuscenes_config().to_dict()})
     return metrics
 
 
@@ -223,9 +222,3 @@ def summary_metrics(table: pd.DataFrame) -> dict:
         out.setdefault(node_type, {})[f"{horizon:g}s"] = {**{k: float(v) for k, v in row.items()},
                                                           "examples": int(counts[(node_type, horizon)])}
     return {"by_node_type": out}
-
-
-def _write_json(path: Path, payload: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True, default=str))
-    tmp.replace(path)
