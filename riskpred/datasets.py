@@ -45,12 +45,28 @@ def load_scenes(dataroot: Path, version: str, split: str, config: DataConfig | N
     from riskpred.data.nuscenes import load_nuscenes
 
     config = config or nuscenes_config()
-    source = {"dataset": "nuscenes", "dataroot": str(dataroot), "version": version, "scenes": split}
+    source = {"dataset": "nuscenes", "dataroot": str(dataroot), "version": version, "scenes": split,
+              "files": dataroot_fingerprint(dataroot, version)}
     scenes, report, _ = cached_scene_set(
         cache_root or paths.cache_dir() / "scenes", config, source,
         lambda: load_nuscenes(dataroot, version, split, config, progress=progress),
     )
     return scenes, report
+
+
+def dataroot_fingerprint(dataroot: Path, version: str) -> str:
+    """Size and modification time of every table, split list and map
+    expansion file: part of the scene-cache key, so that a rebuilt or
+    changed dataroot is never served stale scene arrays."""
+    import hashlib
+
+    root = Path(dataroot)
+    files = sorted((root / version).glob("*.json")) + sorted((root / "maps" / "expansion").glob("*.json"))
+    digest = hashlib.sha256()
+    for path in files:
+        stat = path.stat()
+        digest.update(f"{path.relative_to(root)}:{stat.st_size}:{stat.st_mtime_ns};".encode())
+    return digest.hexdigest()[:16]
 
 
 def experiment_splits(dataroot: Path, version: str) -> tuple[str, str]:

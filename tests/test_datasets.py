@@ -68,3 +68,16 @@ def test_constant_velocity_by_hand():
 def test_collect_results_names_the_folder(tmp_path: Path):
     with pytest.raises(FileNotFoundError, match=str(tmp_path)):
         collect_results(tmp_path)
+
+
+def test_fingerprint_changes_when_a_table_changes(tmp_path: Path):
+    import os
+
+    (tmp_path / "v-x").mkdir()
+    table = tmp_path / "v-x" / "scene.json"
+    table.write_text("[]")
+    before = datasets.dataroot_fingerprint(tmp_path, "v-x")
+    assert before == datasets.dataroot_fingerprint(tmp_path, "v-x")
+    table.write_text("[{}]")
+    os.utime(table, ns=(1, 2))
+    assert datasets.dataroot_fingerprint(tmp_path, "v-x") != before
