@@ -141,20 +141,33 @@ def example_metadata(scenes: Sequence[SceneArrays], node_type: str, heatmaps: di
     config = dataclasses.replace(config or nuscenes_config(), map_node_types=())  # no map patches needed
     frames = []
     for batch in iterate_batches(scenes, node_type, config, batch_size=batch_size, min_future=min_future):
-        names = np.asarray(batch.map_names, dtype=object)[batch.map_index.numpy()]
-        pos = batch.pos_raw.numpy()
-        weight = np.ones(batch.size)
-        known = np.isin(names, list(heatmaps))
-        if known.any():
-            weight[known] = location_weights(list(names[known]), pos[known], heatmaps)
-        scene_index, agent_index = batch.scene_index.numpy(), batch.agent_index.numpy()
-        frames.append(pd.DataFrame({
-            "node_type": node_type,
-            "scene": [scenes[i].name for i in scene_index],
-            "t": batch.timestep.numpy(),
-            "agent": [scenes[s].agent_id[a] for s, a in zip(scene_index, agent_index)],
-            "map_name": names, "x": pos[:, 0], "y": pos[:, 1],
-            "path_length": batch.path_length.numpy(), "max_hist_speed": batch.max_hist_speed.numpy(),
-            "stationary_hist": batch.stationary_hist.numpy(), "location_weight": weight,
-        }))
+        columns = batch_metadata(batch, scenes, heatmaps)
+        columns["stationary_hist"] = batch.stationary_hist.cpu().numpy()
+        frames.append(pd.DataFrame(columns))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def batch_metadata(batch, scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap]) -> dict[str, np.ndarray]:
+    """Per-example columns [B] of a batch: where it is (node type, scene, t,
+    agent, map, raw global x/y), how it moves (path length, maximum history
+    speed) and its location weight (1 on maps without a heatmap)."""
+    scene_index = batch.scene_index.cpu().numpy()
+    agent_index = batch.agent_index.cpu().numpy()
+    map_names = np.asarray(batch.map_names, dtype=object)[batch.map_index.cpu().numpy()]
+    pos = batch.pos_raw.cpu().numpy()
+    known = np.isin(map_names, list(heatmaps))
+    weight = np.ones(batch.size)
+    if known.any():
+        weight[known] = location_weights(list(map_names[known]), pos[known], heatmaps)
+    return {
+        "node_type": np.full(batch.size, batch.node_type, dtype=object),
+        "scene": np.asarray([scenes[i].name for i in scene_index], dtype=object),
+        "t": batch.timestep.cpu().numpy(),
+        "agent": np.asarray([scenes[s].agent_id[a] for s, a in zip(scene_index, agent_index)], dtype=object),
+        "map_name": map_names,
+        "x": pos[:, 0],
+        "y": pos[:, 1],
+        "path_length": batch.path_length.cpu().numpy(),
+        "max_hist_speed": batch.max_hist_speed.cpu().numpy(),
+        "location_weight": weight,
+    }

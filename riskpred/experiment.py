@@ -16,14 +16,14 @@ from tqdm import tqdm
 
 from riskpred import distributed
 from riskpred.data.config import DataConfig, nuscenes_config
-from riskpred.datasets import dataset_location, experiment_splits, load_scenes, location_heatmaps, map_extents
+from riskpred.datasets import batch_metadata, dataset_location, experiment_splits, load_scenes, location_heatmaps, map_extents
 from riskpred.data.examples import ExampleBuilder, iterate_batches
 from riskpred.data.scenes import SceneArrays
 from riskpred.metrics import ade_best_of_n, ade_most_likely, fde_best_of_n, fde_most_likely, kde_nll
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.results import RESULT_COLUMNS, write_results
-from riskpred.risk import RiskHeatmap, load_heatmaps, location_weights, save_heatmaps, weight_batch
+from riskpred.risk import RiskHeatmap, load_heatmaps, save_heatmaps, weight_batch
 from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train, write_json
 
 
@@ -129,7 +129,7 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
                 samples = model.predict(batch, cfg.eval_horizon, cfg.kde_samples, "samples")  # [S, B, T, 2]
             truth = batch.fut[:, : cfg.eval_horizon]  # [B, T, 2]
             cv = constant_velocity(batch, cfg.eval_horizon, data_config.dt)  # [B, T, 2]
-            meta = _metadata(batch, scenes, heatmaps)
+            meta = batch_metadata(batch, scenes, heatmaps)
             for horizon_s, h in zip(cfg.horizons_s, steps):
                 row = dict(meta)
                 row["horizon_s"] = np.full(batch.size, horizon_s)
@@ -152,29 +152,6 @@ def constant_velocity(batch, horizon: int, dt: float) -> torch.Tensor:
     current = batch.hist[:, -1]  # [B, D]
     steps = torch.arange(1, horizon + 1, device=current.device, dtype=current.dtype) * dt  # [T]
     return current[:, None, :2] + steps[None, :, None] * current[:, None, 2:4]
-
-
-def _metadata(batch, scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap]) -> dict[str, np.ndarray]:
-    scene_index = batch.scene_index.cpu().numpy()
-    agent_index = batch.agent_index.cpu().numpy()
-    map_names = np.asarray(batch.map_names, dtype=object)[batch.map_index.cpu().numpy()]
-    pos = batch.pos_raw.cpu().numpy()
-    known = np.isin(map_names, list(heatmaps))
-    weight = np.ones(batch.size)
-    if known.any():
-        weight[known] = location_weights(list(map_names[known]), pos[known], heatmaps)
-    return {
-        "node_type": np.full(batch.size, batch.node_type, dtype=object),
-        "scene": np.asarray([scenes[i].name for i in scene_index], dtype=object),
-        "t": batch.timestep.cpu().numpy(),
-        "agent": np.asarray([scenes[s].agent_id[a] for s, a in zip(scene_index, agent_index)], dtype=object),
-        "map_name": map_names,
-        "x": pos[:, 0],
-        "y": pos[:, 1],
-        "path_length": batch.path_length.cpu().numpy(),
-        "max_hist_speed": batch.max_hist_speed.cpu().numpy(),
-        "location_weight": weight,
-    }
 
 
 def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, out_dir: Path,
