@@ -14,6 +14,7 @@ COMMAND_MODULES = (
     "train",
     "import_weights",
     "evaluate",
+    "eth_ucy",
     "book",
 )
 

@@ -49,10 +49,25 @@ def write_results(table: pd.DataFrame, path: str | Path) -> Path:
     missing = [c for c in RESULT_COLUMNS if c not in table.columns]
     if missing:
         raise ValueError(f"result table lacks columns {missing}")
+    return write_csv(table, path)
+
+
+def write_csv(table: pd.DataFrame, path: str | Path) -> Path:
+    """Any table as csv, atomically (a temp file in the same folder, then a rename)."""
+    import os
+    import tempfile
+
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    table.to_csv(tmp, index=False)
-    tmp.replace(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        table.to_csv(tmp, index=False)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
     return path
 
 

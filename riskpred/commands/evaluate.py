@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 
@@ -36,21 +34,10 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _write_csv(table, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        table.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def run(args: argparse.Namespace) -> int:
     from riskpred.eth_ucy_eval import EthUcyEvalConfig, summary, timed_evaluation
     from riskpred.experiment import load_trained
+    from riskpred.results import write_csv
     from riskpred.train import latest_checkpoint, write_json
 
     import torch
@@ -69,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     table, seconds = timed_evaluation(model, args.eth_ucy, cfg, args.eth_ucy_root)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    _write_csv(table, out / "per_example.csv")
+    write_csv(table, out / "per_example.csv")
     metrics = {**summary(table, args.mode), "scene": args.eth_ucy, "checkpoint": str(latest_checkpoint(checkpoint)),
                "seconds": seconds, "best_of": args.best_of, "kde_samples": args.kde_samples,
                "min_history": cfg.min_history, "min_future": cfg.min_future, "horizon": cfg.horizon}

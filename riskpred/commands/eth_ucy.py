@@ -1,0 +1,77 @@
+"""``riskpred eth-ucy``: train and evaluate one ETH/UCY leave-one-out split
+with the published Trajectron++ protocol (``riskpred.eth_ucy_experiment``).
+
+Under ``torchrun --nproc_per_node=N`` the training is data-parallel
+(``--batch-size`` is the global batch); rank 0 then evaluates alone."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    from riskpred.data.config import DERIVATIVE_MODES
+    from riskpred.data.eth_ucy import SPLITS
+
+    parser = subparsers.add_parser(
+        "eth-ucy", help="train and evaluate one ETH/UCY split against the published Trajectron++ numbers",
+        description="Train Trajectron++ (attention radius 3 m, dynamics integration, augmentation, batch 256, "
+                    "lr 0.001) on SCENE's train folder, evaluate 12 steps (4.8 s) on its test folder under two "
+                    "history rules (full 8-point history, and the original's min-history 1), and write "
+                    "DIR/metrics.json (most-likely = full_dist_mode and best-of-20 ADE/FDE, KDE NLL, the "
+                    "published numbers, the commit), DIR/config.json and DIR/per_agent_<rule>.csv. Rerunning "
+                    "the same command resumes from the last checkpoint in DIR/checkpoints.")
+    parser.add_argument("--scene", required=True, choices=SPLITS, help="held-out (test) scene")
+    parser.add_argument("--epochs", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--learning-rate", type=float, default=0.001)
+    parser.add_argument("--derivative", default="central", choices=DERIVATIVE_MODES,
+                        help="velocity/acceleration by central differences (as published) or causal "
+                             "backward differences (the later fix)")
+    parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
+    parser.add_argument("--kde-samples", type=int, default=2000, help="samples per agent for KDE NLL")
+    parser.add_argument("--best-of", type=int, default=20)
+    parser.add_argument("--eth-ucy-root", default=None, help="ETH/UCY folder (default: $RISKPRED_SHARED_DATA/eth_ucy)")
+    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:1 ...")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import torch
+
+    from riskpred import distributed
+    from riskpred.eth_ucy_experiment import METRIC_KEYS, EthUcyRunConfig, run_eth_ucy
+
+    if args.threads < 0:
+        raise ValueError(f"--threads: expected >= 0, got {args.threads}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cfg = EthUcyRunConfig(scene=args.scene, epochs=args.epochs, batch_size=args.batch_size,
+                          learning_rate=args.learning_rate, seed=args.seed, augment=not args.no_augment,
+                          derivative=args.derivative, best_of=args.best_of, kde_samples=args.kde_samples,
+                          device=args.device)
+    if distributed.launched_by_torchrun():
+        info = distributed.init_from_env(args.device)
+        try:
+            if args.fresh and info.rank == 0 and Path(args.out).exists():
+                import shutil
+
+                shutil.rmtree(args.out)
+            distributed.barrier()
+            cfg = dataclasses.replace(cfg, device=distributed.rank_device(args.device, info))
+            metrics = run_eth_ucy(cfg, args.out, args.eth_ucy_root)
+        finally:
+            distributed.shutdown()
+    else:
+        metrics = run_eth_ucy(cfg, args.out, args.eth_ucy_root, fresh=args.fresh)
+    if metrics:
+        print(json.dumps({"scene": args.scene, "epochs": metrics["epochs"], "out": str(args.out),
+                          **{k: round(metrics[k], 4) for k in METRIC_KEYS}}))
+    return 0

@@ -1,0 +1,215 @@
+"""Train and evaluate Trajectron++ on one ETH/UCY leave-one-out split.
+
+The published protocol (Trajectron++ eccv2020, ``attention_radius_3``
+models): train on ``<scene>/train`` (the four other scenes; examples with at
+least 1 history and 12 future steps, rotation augmentation in 15 degree
+steps), batch 256, Adam lr 0.001 with 0.9999 decay per batch, 100 epochs;
+evaluate on ``<scene>/test`` 12 steps (4.8 s) ahead. Evaluation runs under two
+history rules, because the original's published numbers used one and its
+authors later said another was meant (Trajectron++ issue #10):
+
+* ``full_history`` (``min_history`` 7: 8 observed points), the rule as meant,
+  and the primary result;
+* ``original_rule`` (``min_history`` 1: the default of the original's
+  ``predict``, which its evaluation script left in place), as published.
+
+"Most likely" is the original's pedestrian one, the mode of the full
+25-latent mixture (``full_dist_mode``); best-of-20 is chosen per agent from
+20 of the samples; KDE NLL uses ``kde_samples`` (2000 in the original) on the
+agents with the full 12-step future.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import pandas as pd
+import torch
+
+from riskpred import distributed, paths
+from riskpred.data.config import DERIVATIVE_MODES, DataConfig, eth_ucy_config
+from riskpred.data.eth_ucy import SPLITS, load_eth_ucy
+from riskpred.data.examples import ExampleBuilder, iterate_batches
+from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy, published_eth_ucy_table
+from riskpred.model.config import ModelConfig
+from riskpred.model.trajectron import Trajectron
+from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train, write_json
+
+HISTORY_RULES = {"full_history": 7, "original_rule": 1}  # name -> min_history (steps before the current one)
+PRIMARY_RULE = "full_history"
+METRIC_KEYS = ("ml_ade", "ml_fde", "best_of_20_ade", "best_of_20_fde", "kde_nll")
+
+
+@dataclass
+class EthUcyRunConfig:
+    """One ETH/UCY training-and-evaluation run (steps at 0.4 s)."""
+
+    scene: str
+    epochs: int = 100
+    batch_size: int = 256
+    learning_rate: float = 0.001
+    seed: int = 0
+    augment: bool = True
+    derivative: str = "central"  # central (as published) | causal (backward differences, the later fix)
+    best_of: int = 20
+    kde_samples: int = 2000
+    eval_batch_size: int = 256
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.scene not in SPLITS:
+            raise ValueError(f"EthUcyRunConfig.scene: expected one of {SPLITS}, got {self.scene!r}")
+        if self.derivative not in DERIVATIVE_MODES:
+            raise ValueError(f"EthUcyRunConfig.derivative: expected one of {DERIVATIVE_MODES}, got {self.derivative!r}")
+        if self.epochs < 1 or self.batch_size < 1 or self.eval_batch_size < 1:
+            raise ValueError("EthUcyRunConfig: epochs, batch_size and eval_batch_size must be >= 1")
+        if self.best_of < 1 or self.kde_samples < 3:
+            raise ValueError(f"EthUcyRunConfig: best_of must be >= 1 and kde_samples >= 3, got "
+                             f"{self.best_of} and {self.kde_samples}")
+
+    def data_config(self) -> DataConfig:
+        return eth_ucy_config(derivative=self.derivative)
+
+    def train_config(self) -> TrainConfig:
+        return TrainConfig.eth_ucy(epochs=self.epochs, learning_rate=self.learning_rate, seed=self.seed)
+
+
+def source_commit(root: Path | None = None) -> dict:
+    """The git commit of the code that runs (and whether its tree had uncommitted
+    changes), or None values outside a git checkout."""
+    root = root or paths.REPO_ROOT
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": head.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+
+
+def _epoch_batches(scenes, data_config: DataConfig, cfg: EthUcyRunConfig, builder: ExampleBuilder):
+    info = distributed.current()
+
+    def batches(epoch: int):
+        kwargs = dict(batch_size=cfg.batch_size, shuffle=True, seed=cfg.seed * 1000 + epoch, augment=cfg.augment)
+        if info is None:
+            return iterate_batches(scenes, "PEDESTRIAN", data_config, builder=builder, **kwargs)
+        return distributed.iterate_shard(builder, info.rank, info.world_size, **kwargs)
+
+    return batches
+
+
+def train_split(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None = None,
+                progress: bool = True) -> tuple[TrainResult, dict]:
+    """Train on ``<root>/<scene>/train`` into ``out_dir/checkpoints`` (resumed
+    when present); returns the training result and a report of the data."""
+    root = Path(root) if root else paths.shared_data() / "eth_ucy"
+    data_config = cfg.data_config()
+    scenes, report = load_eth_ucy(root, cfg.scene, "train", data_config)
+    builder = ExampleBuilder(scenes, "PEDESTRIAN", data_config)
+    report = {**report, "train_examples": len(builder.index())}
+    torch.manual_seed(cfg.seed)
+    model = Trajectron(ModelConfig.eth_ucy())
+    result = train(model, _epoch_batches(scenes, data_config, cfg, builder), cfg.train_config(),
+                   Path(out_dir) / "checkpoints", device=cfg.device, progress=progress)
+    return result, report
+
+
+def evaluate_split(model: Trajectron, cfg: EthUcyRunConfig, root: Path | str | None = None,
+                   progress: bool = True) -> dict[str, tuple[pd.DataFrame, float]]:
+    """Per-agent tables and wall times (s) of the test split, one per history rule."""
+    out = {}
+    for rule, min_history in HISTORY_RULES.items():
+        eval_cfg = EthUcyEvalConfig(mode="full_dist_mode", min_history=min_history, best_of=cfg.best_of,
+                                    kde_samples=cfg.kde_samples, batch_size=cfg.eval_batch_size, seed=cfg.seed,
+                                    device=cfg.device)
+        start = time.perf_counter()
+        table = evaluate_eth_ucy(model, cfg.scene, eval_cfg, root, cfg.data_config(), progress=progress)
+        out[rule] = (table, time.perf_counter() - start)
+    return out
+
+
+def rule_metrics(table: pd.DataFrame, seconds: float, min_history: int) -> dict:
+    """Means of one per-agent table under the names of ``METRIC_KEYS``."""
+    kde = table["kde_nll"].dropna()
+    return {"agents": int(len(table)), "kde_agents": int(len(kde)), "min_history": min_history,
+            "ml_ade": float(table["ade"].mean()), "ml_fde": float(table["fde"].mean()),
+            "best_of_20_ade": float(table["ade_best"].mean()), "best_of_20_fde": float(table["fde_best"].mean()),
+            "kde_nll": float(kde.mean()), "most_likely_mode": "full_dist_mode", "seconds": round(seconds, 2)}
+
+
+def published_row(scene: str, readme: Path | str | None = None) -> Optional[dict]:
+    """The published Trajectron++ numbers of ``scene`` under ``METRIC_KEYS``
+    (from the shared data README), or None when the README is absent."""
+    try:
+        table = published_eth_ucy_table(readme)
+    except FileNotFoundError:
+        return None
+    if scene not in table.index:
+        return None
+    row = table.loc[scene]
+    names = dict(zip(("ML ADE", "ML FDE", "best-of-20 ADE", "best-of-20 FDE", "KDE NLL"), METRIC_KEYS))
+    return {names[k]: float(v) for k, v in row.items() if k in names}
+
+
+def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | None = None,
+                progress: bool = True, fresh: bool = False) -> dict:
+    """Train (or resume) and evaluate one split; writes ``metrics.json``,
+    ``config.json`` and ``per_agent_<rule>.csv`` to ``out_dir``."""
+    import shutil
+
+    from riskpred.experiment import load_trained
+    from riskpred.results import write_csv
+
+    out_dir = Path(out_dir)
+    if fresh and out_dir.exists():
+        shutil.rmtree(out_dir)
+    start = time.perf_counter()
+    result, report = train_split(cfg, out_dir, root, progress)
+    train_seconds = time.perf_counter() - start
+    if not distributed.is_rank_zero():
+        return {}
+    state = load_checkpoint(latest_checkpoint(out_dir / "checkpoints"))
+    model = load_trained(out_dir / "checkpoints", cfg.device)
+    evaluations = evaluate_split(model, cfg, root, progress)
+    metrics: dict = {"scene": cfg.scene, "epochs": int(state["epoch"]), "derivative": cfg.derivative,
+                     "train_examples_per_epoch": report["train_examples"],
+                     "train_seconds_this_invocation": round(train_seconds, 1),
+                     "epoch_losses": [h["PEDESTRIAN"] for h in result.epoch_losses],
+                     "primary_rule": PRIMARY_RULE, "rules": {}}
+    for rule, (table, seconds) in evaluations.items():
+        write_csv(table, out_dir / f"per_agent_{rule}.csv")
+        metrics["rules"][rule] = rule_metrics(table, seconds, HISTORY_RULES[rule])
+    metrics.update({k: metrics["rules"][PRIMARY_RULE][k] for k in METRIC_KEYS})
+    metrics["published"] = published_row(cfg.scene)
+    metrics.update(source_commit())
+    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / "config.json", {"run": dataclasses.asdict(cfg), "data": cfg.data_config().to_dict(),
+                                         "model": json.loads(model.cfg.to_json()),
+                                         "train": dataclasses.asdict(cfg.train_config()),
+                                         "history_rules": HISTORY_RULES, **source_commit()})
+    return metrics
+
+
+def validation_table(results_dir: Path | str) -> pd.DataFrame:
+    """Ours beside published, one row per (scene, rule, metric), from the
+    ``<results_dir>/<scene>[...]/metrics.json`` files of ``run_eth_ucy``."""
+    rows = []
+    for path in sorted(Path(results_dir).glob("*/metrics.json")):
+        metrics = json.loads(path.read_text())
+        published = metrics.get("published") or {}
+        for rule, values in metrics["rules"].items():
+            for key in METRIC_KEYS:
+                ours, ref = values[key], published.get(key, np.nan)
+                within = ours <= ref + 0.15 if key == "kde_nll" else ours <= 1.05 * ref  # or better
+                rows.append({"run": path.parent.name, "scene": metrics["scene"], "epochs": metrics["epochs"],
+                             "derivative": metrics["derivative"], "rule": rule, "metric": key, "ours": ours,
+                             "published": ref, "within_target": bool(within) if not np.isnan(ref) else None,
+                             "commit": (metrics.get("commit") or "")[:10]})
+    return pd.DataFrame(rows)

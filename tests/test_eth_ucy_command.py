@@ -1,0 +1,75 @@
+"""`riskpred eth-ucy` end to end on a small cut of the real zara1 split: it
+trains, resumes, evaluates under both history rules and writes the files
+the validation chapter reads."""
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from riskpred import cli
+from riskpred.eth_ucy_experiment import METRIC_KEYS, EthUcyRunConfig, published_row, validation_table
+
+
+def _cut(src, dst, frames: int) -> None:
+    """The first ``frames`` annotated frames (frame_id < 10 * frames) of a file."""
+    lines = [l for l in src.read_text().splitlines() if l.strip() and float(l.split("\t")[0]) < 10 * frames]
+    dst.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def small_root(shared_data, tmp_path_factory):
+    root = tmp_path_factory.mktemp("eth_ucy_cut")
+    for data_class, names, frames in (("train", ["crowds_zara02_train.txt"], 60), ("test", ["crowds_zara01.txt"], 60)):
+        folder = root / "zara1" / data_class
+        folder.mkdir(parents=True)
+        for name in names:
+            _cut(shared_data / "eth_ucy" / "zara1" / data_class / name, folder / name, frames)
+    return root
+
+
+def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys, one_thread):
+    out = tmp_path / "run"
+    base = ["eth-ucy", "--scene", "zara1", "--eth-ucy-root", str(small_root), "--kde-samples", "20",
+            "--out", str(out)]
+    assert cli.main(base + ["--epochs", "1"]) == 0
+    first = json.loads((out / "metrics.json").read_text())
+    assert first["epochs"] == 1 and len(first["epoch_losses"]) == 1
+    assert cli.main(base + ["--epochs", "2"]) == 0  # resumes: one more epoch, not two
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["epochs"] == 2 and set(METRIC_KEYS) <= set(last)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["epochs"] == 2 and len(metrics["epoch_losses"]) == 2
+    assert metrics["epoch_losses"][0] == pytest.approx(first["epoch_losses"][0])
+    full, original = metrics["rules"]["full_history"], metrics["rules"]["original_rule"]
+    assert full["min_history"] == 7 and original["min_history"] == 1
+    assert original["agents"] > full["agents"] > 0  # the original rule admits agents with a short history
+    assert full["most_likely_mode"] == "full_dist_mode"
+    for key in METRIC_KEYS:
+        assert metrics[key] == full[key]
+    assert 0 < full["best_of_20_ade"] <= full["ml_ade"] * 1.5 and full["best_of_20_fde"] > 0
+    assert metrics["published"] == published_row("zara1") and metrics["published"]["ml_fde"] == 0.79
+    assert len(metrics["commit"] or "") in (0, 40)
+    table = pd.read_csv(out / "per_agent_full_history.csv")
+    assert len(table) == full["agents"] and {"ade", "fde", "ade_best", "fde_best", "kde_nll"} <= set(table)
+    config = json.loads((out / "config.json").read_text())
+    assert config["run"]["scene"] == "zara1" and config["data"]["derivative"] == "central"
+    assert config["train"]["learning_rate"] == 0.001 and config["history_rules"]["full_history"] == 7
+    rows = validation_table(tmp_path)
+    assert len(rows) == 2 * len(METRIC_KEYS) and set(rows["rule"]) == {"full_history", "original_rule"}
+
+
+def test_eth_ucy_run_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="scene"):
+        EthUcyRunConfig(scene="zara3")
+    with pytest.raises(ValueError, match="derivative"):
+        EthUcyRunConfig(scene="eth", derivative="forward")
+    with pytest.raises(ValueError, match="kde_samples"):
+        EthUcyRunConfig(scene="eth", kde_samples=2)
+
+
+def test_eth_ucy_command_reports_a_missing_split(tmp_path, capsys):
+    assert cli.main(["eth-ucy", "--scene", "eth", "--eth-ucy-root", str(tmp_path), "--epochs", "1",
+                     "--out", str(tmp_path / "o")]) == 2
+    assert "no .txt files" in capsys.readouterr().err
