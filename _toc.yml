@@ -12,6 +12,7 @@ parts:
           - glob: notebooks/03_experiment_*
       - file: notebooks/04_results
       - file: notebooks/05_released_models
+      - file: notebooks/06_baseline_validation
   - caption: Using riskpred
     chapters:
       - file: nuscenes

@@ -4,7 +4,9 @@ The sources in ``notebooks/`` are never written to: executed copies land in
 ``book/notebooks/`` (or ``--out``), where ``jupyter-book build book/`` finds
 them. A profile (``notebooks/profiles/<name>.yaml``) holds plain parameter
 values: ``parameters`` go to every notebook that declares them in its
-``parameters`` cell, ``notebooks.<stem>`` override them for one notebook.
+``parameters`` cell (except the runs of the plan marked
+``shared_parameters=False``, which take only their own), ``notebooks.<stem>``
+override them for one notebook.
 
 A run is skipped when the source notebook, its resolved parameters and the
 riskpred package sources are unchanged since its last successful execution
@@ -33,11 +35,15 @@ STATE_FILE = ".runner_state.json"
 @dataclass(frozen=True)
 class NotebookRun:
     """One papermill execution: a source notebook, the name of its executed
-    copy, and parameters fixed by the book plan (e.g. the weight scheme)."""
+    copy, and parameters fixed by the book plan (e.g. the weight scheme).
+    ``shared_parameters=False``: the profile's ``parameters`` are not passed,
+    only its ``notebooks.<stem>`` entry and ``fixed`` (for a notebook whose
+    parameter names mean something else there, e.g. ``results_dir``)."""
 
     source: str
     output: str
     fixed: dict[str, Any] = field(default_factory=dict)
+    shared_parameters: bool = True
 
 
 SCHEMES = ("baseline", "location_risk", "non_stationary", "location_risk+non_stationary")
@@ -53,7 +59,7 @@ class Profile:
 
     def parameters_for(self, run: NotebookRun) -> dict[str, Any]:
         stem = Path(run.output).stem
-        resolved = dict(self.parameters)
+        resolved = dict(self.parameters) if run.shared_parameters else {}
         resolved.update(self.notebooks.get(Path(run.source).stem, {}))
         resolved.update(self.notebooks.get(stem, {}))
         resolved.update(run.fixed)
@@ -63,7 +69,10 @@ class Profile:
 def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     """The book in execution order: data analysis, heatmaps, the experiment
     notebook once per scheme (the baseline once per seed of the profile, the
-    other schemes with the first seed), then the results."""
+    other schemes with the first seed), the results, the released models,
+    and last the ETH/UCY baseline validation, which reads committed result
+    files and so takes none of the profile's shared parameters (its
+    ``results_dir`` is not the profile's experiment folder)."""
     first = profile.baseline_seeds[0]
     runs = [NotebookRun("01_data_analysis.ipynb", "01_data_analysis.ipynb"),
             NotebookRun("02_risk_heatmap.ipynb", "02_risk_heatmap.ipynb")]
@@ -75,6 +84,7 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
                                 {"scheme": scheme, "seed": first}))
     runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb"))
     runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb"))
+    runs.append(NotebookRun("06_baseline_validation.ipynb", "06_baseline_validation.ipynb", shared_parameters=False))
     return tuple(runs)
 
 

@@ -77,3 +77,25 @@ def test_profiles_of_the_repo_load():
 def test_unknown_profile_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown profile 'nope'"):
         book.load_profile("nope")
+
+
+def test_a_run_without_shared_parameters_keeps_its_defaults(tiny_book):
+    src, out, _ = tiny_book
+    plan = (book.NotebookRun("a.ipynb", "a_own.ipynb", shared_parameters=False),)
+    profile = book.Profile("t", "", {"scale": 3, "label": "shared"}, {"a_own": {"label": "own"}})
+    assert profile.parameters_for(plan[0]) == {"label": "own"}
+    book.execute_book(profile, out_dir=out, plan=plan, notebook_dir=src, log=lambda *_: None)
+    assert "value 21 own" in _outputs(out / "a_own.ipynb"), "scale stays at the notebook's default 1"
+
+
+def test_book_plan_ends_with_the_baseline_validation():
+    profile = book.load_profile("quick")
+    plan = book.book_plan(profile)
+    assert [run.output for run in plan[-2:]] == ["05_released_models.ipynb", "06_baseline_validation.ipynb"]
+    assert all((book.NOTEBOOK_DIR / run.source).is_file() for run in plan)
+    validation = plan[-1]
+    assert "results_dir" in profile.parameters, "the profile's experiment folder exists under this name"
+    assert profile.parameters_for(validation) == {}, "the chapter reads results/eth_ucy, not the experiment folder"
+    assert book.declared_parameters(book.NOTEBOOK_DIR / validation.source) == {"results_dir"}
+    toc = (book.REPO_ROOT / "_toc.yml").read_text()
+    assert toc.index("notebooks/05_released_models") < toc.index("notebooks/06_baseline_validation")

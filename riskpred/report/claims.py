@@ -12,6 +12,10 @@ that of training: a model trained with another seed differs too. When the
 baseline was trained with several seeds, a difference no larger than
 ``noise_factor`` times the standard deviation of the baseline's cell mean
 over its seeds is reported as ``within seed noise`` whatever its interval.
+
+Given the paper's own tables (``riskpred.report.paper_reference``), each row
+also shows the paper's baseline, scheme value and difference in that cell, and
+``paper_sign_agreement`` checks each claim's hand-given sign against them.
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from riskpred.report.paper_reference import paper_differences
 from riskpred.report.slices import SliceConfig, per_example, slice_masks
 from riskpred.report.tables import TABLE_SPECS, PaperTable
 
@@ -52,11 +57,13 @@ PAPER_CLAIMS = (
 
 def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPER_CLAIMS,
                  results: pd.DataFrame | None = None, config: SliceConfig | None = None,
-                 noise_factor: float = 2.0) -> pd.DataFrame:
+                 noise_factor: float = 2.0, paper: dict[str, pd.DataFrame] | None = None) -> pd.DataFrame:
     """One row per claim: the measured difference, its interval, the matched
     example count, the baseline's seed spread in that cell (with ``results``
     holding several baseline seeds) and the verdict. Claims whose cell is
-    absent are skipped."""
+    absent are skipped. With ``paper`` (``paper_reference.paper_tables``), the
+    columns ``paper_baseline``, ``paper_value`` and ``paper_difference`` give
+    the paper's numbers in the claim's cell (NaN where the paper lacks it)."""
     spread = baseline_seed_spread(results, claims, config) if results is not None else {}
     rows = []
     for claim in claims:
@@ -75,6 +82,40 @@ def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPE
         rows.append({"claim": claim.text, "horizon_s": claim.horizon_s, "slice": claim.slice, "examples": n,
                      "difference": diff, "ci_low": low, "ci_high": high, "baseline_seed_std": seed_std,
                      "verdict": result})
+        if paper is not None:
+            rows[-1].update(_paper_cell(paper, claim))
+    return pd.DataFrame(rows)
+
+
+def _paper_cell(paper: dict[str, pd.DataFrame], claim: Claim, baseline: str = "baseline") -> dict[str, float]:
+    """The paper's baseline, scheme value and (rounded) difference in the claim's cell; NaN where absent."""
+    table = paper.get(claim.table)
+    column = (claim.horizon_s, claim.slice)
+    if table is None or column not in table.columns or not {claim.scheme, baseline} <= set(table.index):
+        return {"paper_baseline": np.nan, "paper_value": np.nan, "paper_difference": np.nan}
+    diff = paper_differences({claim.table: table}, baseline)[claim.table]
+    return {"paper_baseline": float(table.loc[baseline, column]), "paper_value": float(table.loc[claim.scheme, column]),
+            "paper_difference": float(diff.loc[claim.scheme, column])}
+
+
+def paper_sign_agreement(paper: dict[str, pd.DataFrame], claims: tuple[Claim, ...] = PAPER_CLAIMS) -> pd.DataFrame:
+    """One row per claim: its hand-given sign (``improves``) against the
+    paper's own difference in that cell. ``agrees`` is True / False, or
+    ``None`` with ``note`` saying why where the paper's difference is 0 at its
+    printed precision or the cell is not in the paper's tables."""
+    rows = []
+    for claim in claims:
+        cell = _paper_cell(paper, claim)
+        diff = cell["paper_difference"]
+        if not np.isfinite(diff):
+            agrees, note = None, "cell not in the paper's tables"
+        elif diff == 0:
+            agrees, note = None, "the paper's difference is 0 at its printed precision"
+        else:
+            agrees, note = bool((diff < 0) == claim.improves), ""
+        rows.append({"claim": claim.text, "table": claim.table, "scheme": claim.scheme,
+                     "horizon_s": claim.horizon_s, "slice": claim.slice, "improves": claim.improves, **cell,
+                     "agrees": agrees, "note": note})
     return pd.DataFrame(rows)
 
 

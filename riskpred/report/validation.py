@@ -1,0 +1,304 @@
+"""The baseline-validation chapter (``notebooks/06_baseline_validation``): our
+Trajectron++ beside the published ETH/UCY numbers, from the committed
+``<results_dir>/<run>/metrics.json`` and ``config.json`` of ``riskpred eth-ucy``.
+
+The long table of ``riskpred.eth_ucy_experiment.validation_table`` (one row per
+run, rule and metric, with the target decided there: ADE/FDE within 5 % of the
+published value or better, KDE NLL within 0.15 nats or better) is reshaped
+here into the chapter's wide tables; nothing is recomputed. ADE/FDE in metres,
+KDE NLL in nats.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from riskpred import paths
+from riskpred.data.eth_ucy import SPLITS
+from riskpred.eth_ucy_experiment import HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
+
+METRIC_LABELS = {"ml_ade": "ML ADE", "ml_fde": "ML FDE", "best_of_20_ade": "best-of-20 ADE",
+                 "best_of_20_fde": "best-of-20 FDE", "kde_nll": "KDE NLL"}  # the published table's names
+PUBLISHED_EPOCHS = EthUcyRunConfig.__dataclass_fields__["epochs"].default  # the published protocol's schedule
+LONG_COLUMNS = ("run", "scene", "epochs", "derivative", "rule", "metric", "ours", "published", "within_target")
+ROW_INDEX = ["scene", "run", "derivative", "epochs"]
+MET, MISSED, NO_REFERENCE = "✓", "✗", "n/a"
+_REQUIRED_METRICS = ("scene", "epochs", "derivative", "epoch_losses", "rules")
+# run-config field -> the `riskpred eth-ucy` option that sets it (the others have no option or no effect on results)
+_OPTIONS = {"seed": "--seed", "batch_size": "--batch-size", "learning_rate": "--learning-rate",
+            "best_of": "--best-of", "kde_samples": "--kde-samples"}
+
+
+@dataclass(frozen=True)
+class EthUcyRun:
+    """One ``riskpred eth-ucy`` output folder: its ``metrics.json`` and ``config.json``."""
+
+    name: str  # the folder's name under the results folder
+    directory: Path
+    metrics: dict
+    config: dict
+
+    @property
+    def scene(self) -> str:
+        return self.metrics["scene"]
+
+    @property
+    def derivative(self) -> str:
+        return self.metrics["derivative"]
+
+    @property
+    def epochs(self) -> int:
+        return int(self.metrics["epochs"])
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        value = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: expected a JSON object, got {type(value).__name__}")
+    return value
+
+
+def load_runs(results_dir: Path | str) -> list[EthUcyRun]:
+    """Every ``<results_dir>/<run>/metrics.json`` with its ``config.json``, in
+    split order (eth, hotel, univ, zara1, zara2), central before causal; an
+    absent folder has no runs."""
+    runs = []
+    for metrics_path in sorted(Path(results_dir).glob("*/metrics.json")):
+        metrics = _read_json(metrics_path)
+        missing = [k for k in _REQUIRED_METRICS if k not in metrics]
+        if missing:
+            raise ValueError(f"{metrics_path}: missing field(s) {missing}; expected the metrics.json of "
+                             "`riskpred eth-ucy`")
+        absent_rules = [r for r in HISTORY_RULES if r not in metrics["rules"]]
+        if absent_rules:
+            raise ValueError(f"{metrics_path}: field 'rules' lacks {absent_rules}; expected {list(HISTORY_RULES)}")
+        config_path = metrics_path.with_name("config.json")
+        if not config_path.is_file():
+            raise FileNotFoundError(f"{config_path}: missing; `riskpred eth-ucy` writes it beside {metrics_path.name}, "
+                                    "and the reproducing command is read from its 'run' field")
+        config = _read_json(config_path)
+        if not isinstance(config.get("run"), dict):
+            raise ValueError(f"{config_path}: expected a 'run' object (the EthUcyRunConfig of the run)")
+        runs.append(EthUcyRun(metrics_path.parent.name, metrics_path.parent, metrics, config))
+    return sorted(runs, key=lambda r: (_split_rank(r.scene), r.derivative != "central", r.name))
+
+
+def _split_rank(scene: str) -> int:
+    return SPLITS.index(scene) if scene in SPLITS else len(SPLITS)
+
+
+def _display_path(path: Path) -> str:
+    """``path`` relative to the repository root where it lies inside it."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(paths.REPO_ROOT))
+    except ValueError:
+        return str(path)
+
+
+def reproduce_command(run: EthUcyRun) -> str:
+    """The ``riskpred eth-ucy`` command line that retrains and re-evaluates
+    ``run`` into its folder (options left at their defaults are omitted)."""
+    settings = run.config["run"]
+    defaults = {f.name: f.default for f in dataclasses.fields(EthUcyRunConfig) if f.default is not dataclasses.MISSING}
+    parts = ["riskpred eth-ucy", f"--scene {run.scene}", f"--epochs {run.epochs}"]
+    if run.derivative != defaults["derivative"]:
+        parts.append(f"--derivative {run.derivative}")
+    if settings.get("augment", defaults["augment"]) is False:
+        parts.append("--no-augment")
+    for field_name, option in _OPTIONS.items():
+        value = settings.get(field_name, defaults[field_name])
+        if value != defaults[field_name]:
+            parts.append(f"{option} {value}")
+    parts.append(f"--out {_display_path(run.directory)}")
+    return " ".join(parts)
+
+
+def runs_table(runs: Sequence[EthUcyRun]) -> pd.DataFrame:
+    """One row per run: split, epochs, derivative, test agents under each
+    history rule, commit (``(dirty)`` when the tree had uncommitted changes)
+    and the command that reproduces it."""
+    columns = ["run", "scene", "epochs", "derivative", *(f"agents {r}" for r in HISTORY_RULES), "commit", "command"]
+    rows = []
+    for run in runs:
+        commit = (run.metrics.get("commit") or "unknown")[:10] + (" (dirty)" if run.metrics.get("dirty") else "")
+        rows.append({"run": run.name, "scene": run.scene, "epochs": run.epochs, "derivative": run.derivative,
+                     **{f"agents {r}": int(run.metrics["rules"][r]["agents"]) for r in HISTORY_RULES},
+                     "commit": commit, "command": reproduce_command(run)})
+    return pd.DataFrame(rows, columns=columns).set_index("run")
+
+
+def status_message(runs: Sequence[EthUcyRun], results_dir: str) -> str:
+    """A Markdown line: what was found in ``results_dir``, or, when nothing
+    was, that no result files exist and how to produce them."""
+    if not runs:
+        return (f"**No result files found**: `{results_dir}` holds no `*/metrics.json`. Produce one per split "
+                f"(eth, hotel, univ, zara1, zara2) with `riskpred eth-ucy --scene zara1 --epochs "
+                f"{PUBLISHED_EPOCHS} --out {results_dir}/zara1` (add `--derivative causal` and another `--out` for "
+                "the causal variant), then re-run this notebook. The tables below are empty.")
+    splits = sorted({r.scene for r in runs}, key=_split_rank)
+    short = [r.name for r in runs if r.epochs < PUBLISHED_EPOCHS]
+    note = (f" {len(short)} of them ran fewer than the published {PUBLISHED_EPOCHS} epochs: "
+            f"{', '.join(short)}." if short else "")
+    return f"Found {len(runs)} run(s) of {len(splits)} split(s) ({', '.join(splits)}) in `{results_dir}`.{note}"
+
+
+def _check_long(long_table: pd.DataFrame) -> None:
+    missing = [c for c in LONG_COLUMNS if c not in long_table.columns]
+    if missing:
+        raise ValueError(f"validation table: missing column(s) {missing}; expected the rows of "
+                         "riskpred.eth_ucy_experiment.validation_table")
+
+
+def _mark(within) -> str:
+    if within is None or (isinstance(within, float) and math.isnan(within)):
+        return NO_REFERENCE
+    return MET if bool(within) else MISSED
+
+
+def _sort_rows(frame: pd.DataFrame) -> pd.DataFrame:
+    order = frame.index.to_frame(index=False)
+    keys = list(zip(order["scene"].map(_split_rank), order["derivative"] != "central", order["run"]))
+    return frame.iloc[sorted(range(len(frame)), key=keys.__getitem__)]
+
+
+def _empty_wide() -> pd.DataFrame:
+    columns = pd.MultiIndex.from_product([[METRIC_LABELS[k] for k in METRIC_KEYS], ["ours", "published", "target"]])
+    index = pd.MultiIndex.from_tuples([], names=ROW_INDEX)
+    return pd.DataFrame(index=index, columns=columns)
+
+
+def wide_validation_table(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
+    """One row per run (index: scene, run, derivative, epochs), and per metric
+    the columns ``ours``, ``published`` and ``target`` (✓ met, ✗ missed, n/a
+    without a published number), for the history rule ``rule``."""
+    if rule not in HISTORY_RULES:
+        raise ValueError(f"rule: expected one of {list(HISTORY_RULES)}, got {rule!r}")
+    if long_table.empty:
+        return _empty_wide()
+    _check_long(long_table)
+    rows = long_table[long_table["rule"] == rule]
+    if rows.empty:
+        return _empty_wide()
+    unknown = sorted(set(rows["metric"]) - set(METRIC_KEYS))
+    if unknown:
+        raise ValueError(f"validation table: unknown metric(s) {unknown}; expected {list(METRIC_KEYS)}")
+    duplicated = rows.duplicated(["run", "metric"])
+    if duplicated.any():
+        raise ValueError(f"validation table: run {rows.loc[duplicated, 'run'].iloc[0]!r} has a metric twice "
+                         f"under rule {rule!r}; expected one row per (run, rule, metric)")
+    rows = rows.assign(ours=rows["ours"].astype(float), published=rows["published"].astype(float),
+                       target=rows["within_target"].map(_mark))
+    wide = rows.set_index(ROW_INDEX + ["metric"])[["ours", "published", "target"]].unstack("metric")
+    present = [k for k in METRIC_KEYS if k in set(rows["metric"])]
+    wide = wide[[(part, k) for k in present for part in ("ours", "published", "target")]]  # metric-major
+    wide.columns = pd.MultiIndex.from_tuples([(METRIC_LABELS[k], part) for part, k in wide.columns])
+    return _sort_rows(wide)
+
+
+def target_counts(long_table: pd.DataFrame) -> pd.DataFrame:
+    """Per history rule and derivative: the runs and splits behind it, the
+    (run, metric) cells with a published number and how many meet the target."""
+    columns = ["runs", "splits", "cells", "met"]
+    index = pd.MultiIndex.from_tuples([], names=["rule", "derivative"])
+    if long_table.empty:
+        return pd.DataFrame(columns=columns, index=index)
+    _check_long(long_table)
+    judged = long_table[long_table["within_target"].notna()]
+    if judged.empty:
+        return pd.DataFrame(columns=columns, index=index)
+    judged = judged.assign(met=judged["within_target"].astype(bool))
+    counts = judged.groupby(["rule", "derivative"]).agg(runs=("run", "nunique"), splits=("scene", "nunique"),
+                                                         cells=("metric", "size"), met=("met", "sum"))
+    order = sorted(counts.index, key=lambda k: (list(HISTORY_RULES).index(k[0]) if k[0] in HISTORY_RULES
+                                                 else len(HISTORY_RULES), k[1] != "central", k[1]))
+    return counts.loc[order, columns].astype(int)
+
+
+def target_summary(long_table: pd.DataFrame, primary_rule: str) -> str:
+    """The chapter's last line: how many (split, metric) cells meet the target,
+    per history rule (the primary first) and derivative."""
+    counts = target_counts(long_table)
+    if counts.empty:
+        return "No (split, metric) cell has both our result and a published number: no target was checked."
+    parts = []
+    for (rule, derivative), row in sorted(counts.iterrows(), key=lambda item: item[0][0] != primary_rule):
+        cell = "(split, metric)" if row["runs"] == row["splits"] else "(run, metric)"
+        label = f"{rule}{' (primary)' if rule == primary_rule else ''}, {derivative}"
+        parts.append(f"{label}: {row['met']} of {row['cells']} {cell} cells over {row['splits']} split(s)")
+    return ("Cells within target (ADE/FDE within 5 % of published or better, KDE NLL within 0.15 nats or "
+            "better): " + "; ".join(parts) + ".")
+
+
+def derivative_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
+    """Each causal-derivative run beside the central run of the same split (the
+    one with the closest number of epochs, then the most), one row per metric:
+    both values, causal minus central, the published number and both targets."""
+    columns = ["central", "causal", "causal - central", "published", "target central", "target causal"]
+    index_names = ["scene", "central run", "causal run", "metric"]
+    empty = pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=index_names))
+    if long_table.empty:
+        return empty
+    _check_long(long_table)
+    rows = long_table[long_table["rule"] == rule]
+    runs = rows.drop_duplicates("run")[["run", "scene", "epochs", "derivative"]]
+    out = []
+    for causal in runs[runs["derivative"] == "causal"].itertuples():
+        central = runs[(runs["derivative"] == "central") & (runs["scene"] == causal.scene)]
+        if central.empty:
+            continue
+        gap = (central["epochs"] - causal.epochs).abs()
+        central = central.assign(gap=gap).sort_values(["gap", "epochs", "run"], ascending=[True, False, True]).iloc[0]
+        by_metric = {name: rows[rows["run"] == name].set_index("metric") for name in (central["run"], causal.run)}
+        for key in METRIC_KEYS:
+            a, b = by_metric[central["run"]].loc[key], by_metric[causal.run].loc[key]
+            out.append({"scene": causal.scene, "central run": f"{central['run']} ({central['epochs']} epochs)",
+                        "causal run": f"{causal.run} ({causal.epochs} epochs)", "metric": METRIC_LABELS[key],
+                        "central": float(a["ours"]), "causal": float(b["ours"]),
+                        "causal - central": float(b["ours"]) - float(a["ours"]), "published": float(a["published"]),
+                        "target central": _mark(a["within_target"]), "target causal": _mark(b["within_target"])})
+    if not out:
+        return empty
+    return pd.DataFrame(out).set_index(index_names)[columns]
+
+
+def plot_epoch_losses(runs: Sequence[EthUcyRun], columns: int = 3) -> Figure:
+    """The training loss of every epoch (the Trajectron++ objective averaged
+    over the epoch's batches, ``metrics.json`` ``epoch_losses``), one panel per
+    run; a single note when there are no runs."""
+    if not runs:
+        fig = Figure(figsize=(6.0, 1.5), layout="constrained")
+        ax = fig.add_subplot()
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no ETH/UCY runs found: no training losses to plot", ha="center", va="center")
+        return fig
+    columns = max(1, min(columns, len(runs)))
+    rows = math.ceil(len(runs) / columns)
+    fig = Figure(figsize=(4.2 * columns, 3.0 * rows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, columns, squeeze=False)).ravel()
+    for ax, run in zip(axes, runs):
+        losses = [float(v) for v in run.metrics["epoch_losses"]]
+        ax.plot(range(1, len(losses) + 1), losses, marker="o")
+        ax.set(title=f"{run.name} ({run.scene}, {run.derivative}, {run.epochs} of {PUBLISHED_EPOCHS} epochs)",
+               xlabel="epoch", ylabel="mean batch loss")
+        ax.set_xlim(0.5, len(losses) + 0.5)
+        if len(losses) <= 10:  # MaxNLocator falls back to fractions on a span below one epoch
+            ax.set_xticks(range(1, len(losses) + 1))
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.title.set_fontsize(9)
+    for ax in axes[len(runs):]:
+        ax.axis("off")
+    return fig
