@@ -1,4 +1,4 @@
-"""Wall time of the ETH/UCY most-likely evaluation with the released weights.
+"""Wall time of the ETH/UCY evaluation with the released weights.
 
 The original's pedestrian "most likely" (mode of the full 25-latent mixture,
 0.01 grid searched in a Python loop per agent and step) took 80-105 s for
@@ -7,7 +7,11 @@ README.md); riskpred's vectorised search is timed here on the same split,
 end to end (data loading, batching, prediction, errors), and checked against
 the original's per-agent reference where one exists.
 
-    .venv/bin/python bench/bench_released_eval.py [--scenes zara1 eth] [--threads 1] [--repeats 3]
+With ``--samples`` the timed evaluation is the original's sampled one
+instead: 2000 samples per agent, best-of-20 ADE/FDE and the KDE NLL (the
+original took 155-158 s on zara1, shared/data/README.md).
+
+    .venv/bin/python bench/bench_released_eval.py [--scenes zara1 eth] [--threads 1] [--repeats 3] [--samples]
 """
 from __future__ import annotations
 
@@ -23,7 +27,9 @@ from riskpred.eth_ucy_eval import EthUcyEvalConfig, compare_to_reference, evalua
 from riskpred.experiment import load_trained
 from riskpred.model.import_weights import import_released_models
 
-ORIGINAL_SECONDS = {"eth": "21", "zara1": "80-105", "zara2": "305"}  # the README's measurements
+# the original's wall times on this machine kind (the shared data READMEs)
+ORIGINAL_SECONDS = {"most_likely": {"eth": "21", "zara1": "80-105", "zara2": "305"},
+                    "samples": {"zara1": "155-158"}}
 
 
 def main() -> int:
@@ -33,7 +39,10 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--samples", action="store_true",
+                    help="time the sampled evaluation (2000 samples, best-of-20, KDE NLL) instead")
     args = ap.parse_args()
+    kind = "samples" if args.samples else "most_likely"
     torch.set_num_threads(args.threads)
     weights = paths.shared_data() / "trajectron_weights"
     if not weights.is_dir():
@@ -43,7 +52,8 @@ def main() -> int:
         dirs = import_released_models(weights, tmp, args.scenes)
         for scene in args.scenes:
             model = load_trained(dirs[scene], args.device)
-            cfg = EthUcyEvalConfig(mode=args.mode, device=args.device)
+            cfg = EthUcyEvalConfig(mode=args.mode, device=args.device, best_of=20 if args.samples else 0,
+                                   kde_samples=2000 if args.samples else 0)
             times, table = [], None
             for _ in range(args.repeats):
                 t0 = time.perf_counter()
@@ -52,8 +62,9 @@ def main() -> int:
             ref = weights / "reference" / f"ml_{scene}.csv"
             share = compare_to_reference(table, ref)["share_fde_within_tol"] if ref.is_file() else float("nan")
             rows.append((scene, len(table), min(times), statistics.median(times), max(times),
-                         ORIGINAL_SECONDS.get(scene, "-"), share))
-    print(f"mode {args.mode}, torch threads {args.threads}, device {args.device}, {args.repeats} repeats")
+                         ORIGINAL_SECONDS[kind].get(scene, "-"), share))
+    what = "2000 samples + best-of-20 + KDE NLL" if args.samples else f"most likely ({args.mode})"
+    print(f"{what}, torch threads {args.threads}, device {args.device}, {args.repeats} repeats")
     print(f"{'scene':8s} {'agents':>7s} {'min s':>8s} {'median s':>9s} {'max s':>8s} {'original s':>11s} "
           f"{'speed-up':>9s} {'FDE<=0.02':>10s}")
     for scene, n, lo, med, hi, orig, share in rows:

@@ -1,0 +1,74 @@
+"""End-to-end training throughput on a real ETH/UCY split, as the original was timed.
+
+Examples per second of the whole training loop (shuffled, rotation-augmented
+batch assembly from the scene arrays, forward, backward, gradient clipping,
+Adam) with the ETH/UCY attention-radius-3 config at batch 256, over
+``--batches`` batches after two warm-up batches, repeated. The original
+Trajectron++ (eccv2020) trained zara1 at 180-266 examples/s on this machine
+kind (135-196 s per epoch of 35,875 examples, shared/data/README.md); the
+speed-up is quoted against its fastest figure.
+
+    .venv/bin/python bench/bench_train_eth_ucy.py [--scene zara1] [--threads 2] [--batches 30] [--repeats 3]
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import statistics
+import time
+
+import torch
+
+from riskpred import paths
+from riskpred.data.config import eth_ucy_config
+from riskpred.data.eth_ucy import load_eth_ucy
+from riskpred.data.examples import ExampleBuilder, iterate_batches
+from riskpred.model.config import ModelConfig
+from riskpred.model.trajectron import Trajectron
+from riskpred.train import TrainConfig, make_optimizers, train_step
+
+ORIGINAL_EXAMPLES_PER_S = (180.0, 266.0)  # zara1, 2 CPU cores (shared/data/README.md)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="zara1")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--batches", type=int, default=30)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    config = eth_ucy_config()
+    root = paths.shared_data() / "eth_ucy"
+    if not root.is_dir():
+        raise SystemExit(f"ETH/UCY not found at {root} (set RISKPRED_SHARED_DATA)")
+    scenes, _ = load_eth_ucy(root, args.scene, "train", config)
+    builder = ExampleBuilder(scenes, "PEDESTRIAN", config)
+    torch.manual_seed(0)
+    model = Trajectron(ModelConfig.eth_ucy())
+    opts, scheds = make_optimizers(model, TrainConfig.eth_ucy())
+    model.train()
+    rates = []
+    for repeat in range(args.repeats):
+        batches = iterate_batches(scenes, "PEDESTRIAN", config, 256, shuffle=True, seed=repeat, augment=True,
+                                  builder=builder)
+        for batch in itertools.islice(batches, 2):  # warm-up
+            train_step(model, batch, opts, scheds, 1.0)
+        examples, start = 0, time.perf_counter()
+        for batch in itertools.islice(batches, args.batches):
+            train_step(model, batch, opts, scheds, 1.0)
+            examples += batch.size
+        rates.append(examples / (time.perf_counter() - start))
+    lo, med, hi = min(rates), statistics.median(rates), max(rates)
+    print(f"training on {args.scene} train ({len(builder.index())} examples per epoch), batch 256, "
+          f"torch threads {args.threads}, {args.batches} batches x {args.repeats} repeats")
+    print(f"{'':24s} {'min':>8s} {'median':>8s} {'max':>8s}")
+    print(f"{'riskpred examples/s':24s} {lo:8.0f} {med:8.0f} {hi:8.0f}")
+    print(f"{'original examples/s':24s} {ORIGINAL_EXAMPLES_PER_S[0]:8.0f} {'':8s} {ORIGINAL_EXAMPLES_PER_S[1]:8.0f}")
+    print(f"{'speed-up vs 266/s':24s} {lo / 266:7.2f}x {med / 266:7.2f}x {hi / 266:7.2f}x")
+    print(f"epoch of {len(builder.index())} examples: {len(builder.index()) / med:.0f} s at the median rate")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
