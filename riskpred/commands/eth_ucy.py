@@ -9,6 +9,8 @@ import argparse
 import json
 from pathlib import Path
 
+from riskpred.commands import add_device_arguments, apply_threads
+
 
 def register(subparsers) -> None:
     from riskpred.data.config import DERIVATIVE_MODES
@@ -34,8 +36,7 @@ def register(subparsers) -> None:
     parser.add_argument("--kde-samples", type=int, default=2000, help="samples per agent for KDE NLL")
     parser.add_argument("--best-of", type=int, default=20)
     parser.add_argument("--eth-ucy-root", default=None, help="ETH/UCY folder (default: $RISKPRED_SHARED_DATA/eth_ucy)")
-    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:1 ...")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    add_device_arguments(parser)
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
     parser.add_argument("--out", required=True, help="output folder")
     parser.set_defaults(func=run)
@@ -44,15 +45,10 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    import torch
-
     from riskpred import distributed
     from riskpred.eth_ucy_experiment import METRIC_KEYS, EthUcyRunConfig, run_eth_ucy
 
-    if args.threads < 0:
-        raise ValueError(f"--threads: expected >= 0, got {args.threads}")
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    apply_threads(args.threads)
     cfg = EthUcyRunConfig(scene=args.scene, epochs=args.epochs, batch_size=args.batch_size,
                           learning_rate=args.learning_rate, seed=args.seed, augment=not args.no_augment,
                           derivative=args.derivative, best_of=args.best_of, kde_samples=args.kde_samples,

@@ -5,6 +5,8 @@ import argparse
 import json
 from pathlib import Path
 
+from riskpred.commands import add_device_arguments, apply_threads
+
 
 def register(subparsers) -> None:
     from riskpred.eth_ucy_eval import ETH_UCY_MODES
@@ -28,8 +30,7 @@ def register(subparsers) -> None:
     parser.add_argument("--kde-samples", type=int, default=0, help="also KDE NLL from N samples (the original: 2000)")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda ...")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    add_device_arguments(parser)
     parser.add_argument("--out", required=True, help="output folder")
     parser.set_defaults(func=run)
 
@@ -40,12 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from riskpred.results import write_csv
     from riskpred.train import latest_checkpoint, write_json
 
-    import torch
-
-    if args.threads < 0:
-        raise ValueError(f"--threads: expected >= 0, got {args.threads}")
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    apply_threads(args.threads)
     checkpoint = Path(args.checkpoint)
     model = load_trained(checkpoint, args.device)
     if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
