@@ -170,6 +170,7 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     out_dir = Path(out_dir)
     if fresh and out_dir.exists():
         shutil.rmtree(out_dir)
+    commit = source_commit()  # the code as it is when the run starts (its modules are loaded by now)
     start = time.perf_counter()
     result, report = train_split(cfg, out_dir, root, progress)
     train_seconds = time.perf_counter() - start
@@ -188,12 +189,12 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
         metrics["rules"][rule] = rule_metrics(table, seconds, HISTORY_RULES[rule])
     metrics.update({k: metrics["rules"][PRIMARY_RULE][k] for k in METRIC_KEYS})
     metrics["published"] = published_row(cfg.scene)
-    metrics.update(source_commit())
+    metrics.update(commit)
     write_json(out_dir / "metrics.json", metrics)
     write_json(out_dir / "config.json", {"run": dataclasses.asdict(cfg), "data": cfg.data_config().to_dict(),
                                          "model": json.loads(model.cfg.to_json()),
                                          "train": dataclasses.asdict(cfg.train_config()),
-                                         "history_rules": HISTORY_RULES, **source_commit()})
+                                         "history_rules": HISTORY_RULES, **commit})
     return metrics
 
 
