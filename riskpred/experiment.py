@@ -28,6 +28,9 @@ from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_che
 
 
 # ----------------------------------------------------------------- training
+MOST_LIKELY_MODES = ("most_likely_z", "full_dist_mode")
+
+
 @dataclass
 class ExperimentConfig:
     """What one training-and-evaluation run of a weight scheme needs."""
@@ -47,9 +50,15 @@ class ExperimentConfig:
     horizons_s: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)
     kde_samples: int = 2000  # samples per example for KDE NLL (and best-of-N from their first best_of)
     best_of: int = 20
+    most_likely_mode: str = "most_likely_z"  # the nuScenes "most likely" (the paper's); or full_dist_mode
     eval_batch_size: int = 256
     torch_threads: int = 0  # 0: leave torch's default
     model: ModelConfig = field(default_factory=ModelConfig.int_ee_me)
+
+    def __post_init__(self) -> None:
+        if self.most_likely_mode not in MOST_LIKELY_MODES:
+            raise ValueError(f"ExperimentConfig.most_likely_mode: expected one of {MOST_LIKELY_MODES}, "
+                             f"got {self.most_likely_mode!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -125,7 +134,7 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
             batch = batch.to(cfg.device)
             with torch.random.fork_rng():
                 torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=generator)))
-                ml = model.predict(batch, cfg.eval_horizon, 1, "most_likely_z")[0]  # [B, T, 2]
+                ml = model.predict(batch, cfg.eval_horizon, 1, cfg.most_likely_mode)[0]  # [B, T, 2]
                 samples = model.predict(batch, cfg.eval_horizon, cfg.kde_samples, "samples")  # [S, B, T, 2]
             truth = batch.fut[:, : cfg.eval_horizon]  # [B, T, 2]
             cv = constant_velocity(batch, cfg.eval_horizon, data_config.dt)  # [B, T, 2]
@@ -179,7 +188,7 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
     table = evaluate(model, test_scenes, heatmaps, cfg, progress=progress)
     write_results(table, out_dir / "per_example.csv")
     metrics = summary_metrics(table)
-    metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": "most_likely_z",
+    metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": cfg.most_likely_mode,
                     "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,
                     "dataroot": str(root), "version": version, "test_split": test_split,
                     "train_scenes": len(train_scenes), "test_scenes": len(test_scenes)})

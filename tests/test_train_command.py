@@ -9,6 +9,7 @@ import pytest
 
 from nuscenes_fixture import FixtureAgent, FixtureScene, straight, write_nuscenes_fixture
 from riskpred import cli
+from riskpred.experiment import ExperimentConfig
 from riskpred.results import RESULT_COLUMNS
 
 T = 14
@@ -64,3 +65,24 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
 def test_train_rejects_bad_epochs(capsys):
     assert cli.main(["train", "--epochs", "0", "--out", "unused"]) == 2
     assert "--epochs" in capsys.readouterr().err
+
+
+def test_train_most_likely_mode_is_a_switch(dataroot, tmp_path, monkeypatch):
+    """The same trained model evaluated with the full-mixture mode: the
+    metrics name the mode, and its most-likely errors are its own."""
+    import shutil
+
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    base = ["train", "--dataroot", str(dataroot), "--version", VERSION, "--epochs", "1", "--kde-samples", "10"]
+    assert cli.main(base + ["--out", str(tmp_path / "z")]) == 0
+    shutil.copytree(tmp_path / "z" / "checkpoints", tmp_path / "full" / "checkpoints")  # the same model
+    assert cli.main(base + ["--most-likely-mode", "full_dist_mode", "--out", str(tmp_path / "full")]) == 0
+    by_z = json.loads((tmp_path / "z" / "metrics.json").read_text())
+    full = json.loads((tmp_path / "full" / "metrics.json").read_text())
+    assert full["most_likely_mode"] == "full_dist_mode" and full["epoch_losses"] == by_z["epoch_losses"]
+    a = pd.read_csv(tmp_path / "z" / "per_example.csv")
+    b = pd.read_csv(tmp_path / "full" / "per_example.csv")
+    assert (a["fde_cv"].to_numpy() == b["fde_cv"].to_numpy()).all()  # the same examples
+    assert not (a["fde_ml"].to_numpy() == b["fde_ml"].to_numpy()).all()
+    with pytest.raises(ValueError, match="most_likely_mode"):
+        ExperimentConfig(most_likely_mode="mean")

@@ -29,6 +29,10 @@ def register(subparsers) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--kde-samples", type=int, default=2000, help="samples per test example for KDE NLL")
+    parser.add_argument("--most-likely-mode", default="most_likely_z", choices=["most_likely_z", "full_dist_mode"],
+                        help="the 'most likely' prediction: mode of the GMM of the most likely latent (the "
+                             "nuScenes evaluation, the paper's; default) or mode of the full 25-latent mixture "
+                             "(the ETH/UCY evaluation)")
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
     parser.add_argument("--no-frequency-multiplier", action="store_true",
@@ -51,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
                            kde_samples=args.kde_samples, device=args.device, augment=not args.no_augment,
                            frequency_multiplier=not args.no_frequency_multiplier, train_stride=args.train_stride,
-                           eval_stride=args.eval_stride)
+                           eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode)
     if distributed.launched_by_torchrun():
         if not _train_under_torchrun(args, cfg):
             return 0  # ranks other than 0: training done, rank 0 evaluates
