@@ -39,7 +39,7 @@ from riskpred.data.examples import ExampleBuilder, iterate_batches
 from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy, published_eth_ucy_table
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
-from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train, write_json
+from riskpred.train import TrainConfig, TrainResult, train, write_json
 
 HISTORY_RULES = {"full_history": 7, "original_rule": 1}  # name -> min_history (steps before the current one)
 PRIMARY_RULE = "full_history"
@@ -176,10 +176,10 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     train_seconds = time.perf_counter() - start
     if not distributed.is_rank_zero():
         return {}
-    state = load_checkpoint(latest_checkpoint(out_dir / "checkpoints"))
     model = load_trained(out_dir / "checkpoints", cfg.device)
     evaluations = evaluate_split(model, cfg, root, progress)
-    metrics: dict = {"scene": cfg.scene, "epochs": int(state["epoch"]), "derivative": cfg.derivative,
+    metrics: dict = {"scene": cfg.scene, "epochs": len(result.epoch_losses),  # the history spans resumed epochs too
+                     "derivative": cfg.derivative,
                      "train_examples_per_epoch": report["train_examples"],
                      "train_seconds_this_invocation": round(train_seconds, 1),
                      "epoch_losses": [h["PEDESTRIAN"] for h in result.epoch_losses],
