@@ -14,6 +14,7 @@ COMMAND_MODULES = (
     "train",
     "import_weights",
     "evaluate",
+    "diagnose_latent",
     "eth_ucy",
     "book",
 )

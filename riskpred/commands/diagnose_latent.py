@@ -1,0 +1,84 @@
+"""``riskpred diagnose-latent``: how concentrated a model's latent prior is,
+per agent type and history-speed class, beside its two "most likely" errors
+and constant velocity's (``riskpred.report.latent``)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from riskpred.commands import add_device_arguments, apply_threads
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "diagnose-latent", help="latent-prior concentration and most-likely errors of trained models",
+        description="For each --run (a folder of 'riskpred train' or 'riskpred import-weights'), predict the "
+                    "examples of the first --max-batches shuffled batches of a split of a nuScenes-format "
+                    "dataroot (the sample city by default) and print, per agent type and standing / moving "
+                    "history (max speed <= --standing-speed m/s), the entropy and largest probability of "
+                    "p(z|x), the clipped training log-likelihood and the share of examples clipped at every "
+                    "step, and the FDE at --horizon steps of most_likely_z, full_dist_mode and constant "
+                    "velocity. All runs see the same examples.")
+    parser.add_argument("--run", action="append", required=True, metavar="DIR",
+                        help="model folder (repeat to compare models on the same examples)")
+    parser.add_argument("--epoch", type=int, default=0, help="checkpoint epoch to load (0: the newest)")
+    parser.add_argument("--dataroot", default=None, help="nuScenes-format dataroot (default: the sample city)")
+    parser.add_argument("--version", default="v1.0-sumo", help="version folder, e.g. v1.0-mini")
+    parser.add_argument("--split", default="test", choices=["train", "test"], help="which split's examples")
+    parser.add_argument("--node-type", default="VEHICLE", choices=["VEHICLE", "PEDESTRIAN"])
+    parser.add_argument("--horizon", type=int, default=6, help="predicted steps; FDE at the last (6 = 3 s)")
+    parser.add_argument("--standing-speed", type=float, default=0.5, help="m/s; history at most this: standing")
+    parser.add_argument("--max-batches", type=int, default=4, help="batches of --batch-size examples")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--seed", type=int, default=0, help="which examples are drawn")
+    add_device_arguments(parser)
+    parser.add_argument("--csv", default=None, help="also write the per-example table (all runs) here")
+    parser.set_defaults(func=run)
+
+
+def resolve_run(directory: Path, epoch: int = 0):
+    """The model of a run folder: ``directory`` itself or its ``checkpoints``
+    subfolder (where ``riskpred train`` keeps them); ``epoch`` 0 = newest."""
+    from riskpred.model.config import ModelConfig
+    from riskpred.model.trajectron import Trajectron
+    from riskpred.train import checkpoint_path, latest_checkpoint, load_checkpoint
+
+    for folder in (directory, directory / "checkpoints"):
+        path = checkpoint_path(folder, epoch) if epoch else latest_checkpoint(folder)
+        if path is not None and path.is_file():
+            state = load_checkpoint(path)
+            model = Trajectron(ModelConfig.from_dict(state["config"]["model"]))
+            model.load_state_dict(state["model"])
+            return model, path
+    which = f"epoch_{epoch:04d}.pt" if epoch else "epoch_*.pt"
+    raise FileNotFoundError(f"--run {directory}: no checkpoint {which} in it or in its checkpoints/ folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from riskpred.datasets import dataset_location, experiment_splits, load_scenes
+    from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches, latent_diagnostics, summarize_latent
+    from riskpred.results import write_csv
+
+    apply_threads(args.threads)
+    config = LatentDiagnosticsConfig(horizon=args.horizon, standing_speed=args.standing_speed)
+    models = [(Path(d), *resolve_run(Path(d), args.epoch)) for d in args.run]
+    root, version = dataset_location(args.dataroot, args.version)
+    train_split, test_split = experiment_splits(root, version)
+    scenes, _ = load_scenes(root, version, train_split if args.split == "train" else test_split)
+    batches = [b.to(args.device) for b in
+               latent_batches(scenes, args.node_type, config, args.max_batches, args.batch_size, args.seed)]
+    tables = []
+    for directory, model, checkpoint in models:
+        model = model.to(args.device)
+        table = latent_diagnostics(model, batches, config)
+        table.insert(0, "run", str(directory))
+        tables.append(table)
+        print(f"\n{directory} ({checkpoint.name}), {args.split} split, FDE after {args.horizon} steps "
+              f"({args.horizon * model.cfg.dt:g} s):")
+        with pd.option_context("display.width", 200, "display.max_columns", 20, "display.precision", 3):
+            print(summarize_latent(table.drop(columns="run"), model.cfg.K ** model.cfg.N))
+    if args.csv:
+        write_csv(pd.concat(tables, ignore_index=True), Path(args.csv))
+    return 0
