@@ -122,3 +122,17 @@ def test_compare_latent_stacks_models_on_the_same_examples():
     # constant velocity does not depend on the model; the priors do
     assert table.loc["first", "fde_cv"].equals(table.loc["second", "fde_cv"])
     assert not table.loc["first", "prior_entropy"].equals(table.loc["second", "prior_entropy"])
+
+
+def test_diagnostics_are_seeded_and_leave_the_callers_random_state():
+    model, b = _tiny_model("VEHICLE")
+    torch.manual_seed(123)
+    first = latent_diagnostics(model, [b])
+    after = torch.rand(1)
+    torch.manual_seed(123)
+    torch.rand(3)  # a different caller state: the diagnostics must not depend on it
+    second = latent_diagnostics(model, [b])
+    assert first.equals(second)
+    torch.manual_seed(123)
+    latent_diagnostics(model, [b])
+    assert torch.equal(torch.rand(1), after)

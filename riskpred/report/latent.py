@@ -44,6 +44,7 @@ class LatentDiagnosticsConfig:
 
     horizon: int = 6  # predicted steps; the FDE is at the last one (6 steps = 3 s at 2 Hz)
     standing_speed: float = 0.5  # m/s: an example whose history speed never exceeds this is "standing"
+    seed: int = 0  # the decoder's control samples inside the training log-likelihood (the same for every model)
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -79,44 +80,52 @@ def latent_diagnostics(model: Trajectron, batches: Iterable[Batch],
     * ``fde_most_likely_z``, ``fde_full_dist_mode``, ``fde_cv``: FDE after
       ``config.horizon`` steps of the two "most likely" predictions and of
       constant velocity.
+
+    The draws inside the log-likelihood come from ``config.seed`` (the
+    caller's random state is left as it was), so every model sees the same.
     """
     frames = []
     was_training = model.training
     model.eval()
     try:
-        for batch in batches:
-            if batch.fut.shape[1] < config.horizon or bool((batch.fut_len < config.horizon).any()):
-                raise ValueError(f"latent_diagnostics: batch of {batch.node_type} has examples with fewer than "
-                                 f"horizon={config.horizon} future steps (build it with min_future >= horizon)")
-            node = model.node_model(batch.node_type)
-            with torch.no_grad():
-                enc = node.encode(batch)
-                h, p_max = prior_concentration(node.prior_logits(enc.x, None))  # [B], [B]
-                _, parts = node.loss(batch)
-                ll = parts["per_example_log_likelihood"]  # [B]
-                ceiling = node.cfg.log_p_yt_xz_max * batch.fut_len.to(ll.dtype)  # [B]
-                truth = batch.fut[:, : config.horizon]  # [B, T, 2]
-                ml_z = node.predict(batch, config.horizon, 1, "most_likely_z")[0]  # [B, T, 2]
-                full = node.predict(batch, config.horizon, 1, "full_dist_mode")[0]
-            speed = batch.max_hist_speed if batch.max_hist_speed is not None else \
-                torch.linalg.norm(batch.hist[..., 2:4], dim=-1).amax(dim=1)  # [B] m/s
-            frames.append(pd.DataFrame({
-                "node_type": batch.node_type,
-                "max_hist_speed": speed.cpu().numpy(),
-                "standing": (speed <= config.standing_speed).cpu().numpy(),
-                "prior_entropy": h.cpu().numpy(),
-                "prior_max": p_max.cpu().numpy(),
-                "log_likelihood": ll.cpu().numpy(),
-                "saturated": (ll >= ceiling - 1e-4).cpu().numpy(),
-                "fde_most_likely_z": fde_most_likely(ml_z, truth).cpu().numpy(),
-                "fde_full_dist_mode": fde_most_likely(full, truth).cpu().numpy(),
-                "fde_cv": constant_velocity_fde(batch, config.horizon, node.cfg.dt).cpu().numpy(),
-            }))
+        with torch.random.fork_rng():
+            torch.manual_seed(config.seed)
+            frames = [_diagnose_batch(model, batch, config) for batch in batches]
     finally:
         model.train(was_training)
     if not frames:
         return pd.DataFrame(columns=list(DIAGNOSTIC_COLUMNS))
     return pd.concat(frames, ignore_index=True)[list(DIAGNOSTIC_COLUMNS)]
+
+
+def _diagnose_batch(model: Trajectron, batch: Batch, config: LatentDiagnosticsConfig) -> pd.DataFrame:
+    if batch.fut.shape[1] < config.horizon or bool((batch.fut_len < config.horizon).any()):
+        raise ValueError(f"latent_diagnostics: batch of {batch.node_type} has examples with fewer than "
+                         f"horizon={config.horizon} future steps (build it with min_future >= horizon)")
+    node = model.node_model(batch.node_type)
+    with torch.no_grad():
+        enc = node.encode(batch)
+        h, p_max = prior_concentration(node.prior_logits(enc.x, None))  # [B], [B]
+        _, parts = node.loss(batch)
+        ll = parts["per_example_log_likelihood"]  # [B]
+        ceiling = node.cfg.log_p_yt_xz_max * batch.fut_len.to(ll.dtype)  # [B]
+        truth = batch.fut[:, : config.horizon]  # [B, T, 2]
+        ml_z = node.predict(batch, config.horizon, 1, "most_likely_z")[0]  # [B, T, 2]
+        full = node.predict(batch, config.horizon, 1, "full_dist_mode")[0]
+    speed = batch.max_hist_speed if batch.max_hist_speed is not None else \
+        torch.linalg.norm(batch.hist[..., 2:4], dim=-1).amax(dim=1)  # [B] m/s
+    return pd.DataFrame({
+        "node_type": batch.node_type,
+        "max_hist_speed": speed.cpu().numpy(),
+        "standing": (speed <= config.standing_speed).cpu().numpy(),
+        "prior_entropy": h.cpu().numpy(),
+        "prior_max": p_max.cpu().numpy(),
+        "log_likelihood": ll.cpu().numpy(),
+        "saturated": (ll >= ceiling - 1e-4).cpu().numpy(),
+        "fde_most_likely_z": fde_most_likely(ml_z, truth).cpu().numpy(),
+        "fde_full_dist_mode": fde_most_likely(full, truth).cpu().numpy(),
+        "fde_cv": constant_velocity_fde(batch, config.horizon, node.cfg.dt).cpu().numpy(),
+    })
 
 
 def summarize_latent(table: pd.DataFrame, num_latent_values: int = 25) -> pd.DataFrame:
