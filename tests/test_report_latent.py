@@ -136,3 +136,12 @@ def test_diagnostics_are_seeded_and_leave_the_callers_random_state():
     torch.manual_seed(123)
     latent_diagnostics(model, [b])
     assert torch.equal(torch.rand(1), after)
+
+
+def test_command_reports_a_missing_run_in_one_line(tmp_path, capsys):
+    from riskpred import cli
+
+    code = cli.main(["diagnose-latent", "--run", str(tmp_path / "nowhere")])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nowhere: no checkpoint epoch_*.pt" in err[0]
