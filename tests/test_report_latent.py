@@ -10,11 +10,10 @@ import torch
 
 from model_factory import make_batch
 from riskpred.commands.diagnose_latent import resolve_run
-from riskpred.experiment import constant_velocity
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.latent import (
-    DIAGNOSTIC_COLUMNS, LatentDiagnosticsConfig, constant_velocity_fde, latent_diagnostics, prior_concentration,
+    DIAGNOSTIC_COLUMNS, LatentDiagnosticsConfig, latent_diagnostics, prior_concentration,
     summarize_latent,
 )
 from riskpred.train import checkpoint_path, save_checkpoint
@@ -35,14 +34,6 @@ def test_prior_concentration_uniform_and_one_hot():
     two = torch.stack([uniform[0, 0], peaked[0, 0]])[None]  # [1, 2, K]
     h, p_max = prior_concentration(two)
     assert h.item() == pytest.approx(math.log(K)) and p_max.item() == pytest.approx(1 / K)
-
-
-def test_constant_velocity_fde_matches_the_experiment_baseline():
-    cfg = ModelConfig.int_ee_me()
-    b = make_batch(cfg, "VEHICLE", B=6, seed=2)
-    cv = constant_velocity(b, 6, cfg.dt)  # [B, T, 2]
-    expected = torch.linalg.norm(cv[:, -1] - b.fut[:, 5], dim=-1)
-    assert torch.allclose(constant_velocity_fde(b, 6, cfg.dt), expected)
 
 
 def _tiny_model(node_type: str, **cfg_overrides):

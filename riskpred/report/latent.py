@@ -30,6 +30,7 @@ from riskpred.data.batch import Batch
 from riskpred.data.config import DataConfig, nuscenes_config
 from riskpred.data.examples import iterate_batches
 from riskpred.data.scenes import SceneArrays
+from riskpred.experiment import constant_velocity
 from riskpred.metrics import fde_most_likely
 from riskpred.model.latent import entropy
 from riskpred.model.trajectron import Trajectron
@@ -58,14 +59,6 @@ def prior_concentration(log_p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor
     over the N latent variables: log_p [B, N, K] -> ([B], [B]). A uniform
     prior has entropy N ln K and largest probability 1/K; a one-hot one 0 and 1."""
     return entropy(log_p).sum(-1), log_p.exp().amax(-1).amin(-1)
-
-
-def constant_velocity_fde(batch: Batch, horizon: int, dt: float) -> torch.Tensor:
-    """Final displacement error [B] (m) of constant velocity from the current
-    position and velocity, after ``horizon`` steps of ``dt`` s."""
-    current = batch.hist[:, -1]  # [B, D]
-    final = current[:, :2] + horizon * dt * current[:, 2:4]  # [B, 2]
-    return torch.linalg.norm(final - batch.fut[:, horizon - 1], dim=-1)
 
 
 def latent_diagnostics(model: Trajectron, batches: Iterable[Batch],
@@ -124,7 +117,7 @@ def _diagnose_batch(model: Trajectron, batch: Batch, config: LatentDiagnosticsCo
         "saturated": (ll >= ceiling - 1e-4).cpu().numpy(),
         "fde_most_likely_z": fde_most_likely(ml_z, truth).cpu().numpy(),
         "fde_full_dist_mode": fde_most_likely(full, truth).cpu().numpy(),
-        "fde_cv": constant_velocity_fde(batch, config.horizon, node.cfg.dt).cpu().numpy(),
+        "fde_cv": fde_most_likely(constant_velocity(batch, config.horizon, node.cfg.dt), truth).cpu().numpy(),
     })
 
 
