@@ -16,7 +16,10 @@ authors later said another was meant (Trajectron++ issue #10):
 "Most likely" is the original's pedestrian one, the mode of the full
 25-latent mixture (``full_dist_mode``); best-of-20 is chosen per agent from
 20 of the samples; KDE NLL uses ``kde_samples`` (2000 in the original) on the
-agents with the full 12-step future.
+agents with the full 12-step future. By default one evaluation pass over the
+original rule's agents serves both rules (``shared_evaluation``): the input of
+an agent is the same under either rule, so each rule's table is the subset of
+that pass with enough history.
 """
 from __future__ import annotations
 
@@ -60,6 +63,12 @@ class EthUcyRunConfig:
     best_of: int = 20
     kde_samples: int = 2000
     eval_batch_size: int = 256
+    # True: one evaluation pass over the loosest rule's agents, each rule's table
+    # its subset by history length (an agent's input does not depend on the rule,
+    # so the most-likely errors are those of separate passes and the sampled ones
+    # differ only in their random draws); False: one pass per rule, as the runs
+    # committed before this switch (about 40% more evaluation time).
+    shared_evaluation: bool = True
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -123,16 +132,23 @@ def train_split(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None = N
 
 def evaluate_split(model: Trajectron, cfg: EthUcyRunConfig, root: Path | str | None = None,
                    progress: bool = True) -> dict[str, tuple[pd.DataFrame, float]]:
-    """Per-agent tables and wall times (s) of the test split, one per history rule."""
-    out = {}
-    for rule, min_history in HISTORY_RULES.items():
+    """Per-agent tables and wall times (s) of the test split, one per history
+    rule; with ``cfg.shared_evaluation`` one pass serves every rule and each
+    rule reports that pass's time."""
+
+    def one_pass(min_history: int) -> tuple[pd.DataFrame, float]:
         eval_cfg = EthUcyEvalConfig(mode="full_dist_mode", min_history=min_history, best_of=cfg.best_of,
                                     kde_samples=cfg.kde_samples, batch_size=cfg.eval_batch_size, seed=cfg.seed,
                                     device=cfg.device)
         start = time.perf_counter()
         table = evaluate_eth_ucy(model, cfg.scene, eval_cfg, root, cfg.data_config(), progress=progress)
-        out[rule] = (table, time.perf_counter() - start)
-    return out
+        return table, time.perf_counter() - start
+
+    if not cfg.shared_evaluation:
+        return {rule: one_pass(min_history) for rule, min_history in HISTORY_RULES.items()}
+    table, seconds = one_pass(min(HISTORY_RULES.values()))
+    return {rule: (table[table["history_steps"] >= min_history].reset_index(drop=True), seconds)
+            for rule, min_history in HISTORY_RULES.items()}
 
 
 def rule_metrics(table: pd.DataFrame, seconds: float, min_history: int) -> dict:
@@ -183,7 +199,7 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
                      "train_examples_per_epoch": report["train_examples"],
                      "train_seconds_this_invocation": round(train_seconds, 1),
                      "epoch_losses": [h["PEDESTRIAN"] for h in result.epoch_losses],
-                     "primary_rule": PRIMARY_RULE, "rules": {}}
+                     "primary_rule": PRIMARY_RULE, "shared_evaluation": cfg.shared_evaluation, "rules": {}}
     for rule, (table, seconds) in evaluations.items():
         write_csv(table, out_dir / f"per_agent_{rule}.csv")
         metrics["rules"][rule] = rule_metrics(table, seconds, HISTORY_RULES[rule])

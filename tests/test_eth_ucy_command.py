@@ -8,8 +8,16 @@ import json
 import pandas as pd
 import pytest
 
+import dataclasses
+
+import numpy as np
+import torch
+
 from riskpred import cli
-from riskpred.eth_ucy_experiment import METRIC_KEYS, EthUcyRunConfig, published_row, validation_table
+from riskpred.eth_ucy_experiment import (HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig, evaluate_split,
+                                         published_row, validation_table)
+from riskpred.model.config import ModelConfig
+from riskpred.model.trajectron import Trajectron
 
 
 def _cut(src, dst, frames: int) -> None:
@@ -53,6 +61,7 @@ def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys,
     assert len(metrics["commit"] or "") in (0, 40)
     table = pd.read_csv(out / "per_agent_full_history.csv")
     assert len(table) == full["agents"] and {"ade", "fde", "ade_best", "fde_best", "kde_nll"} <= set(table)
+    assert (table["history_steps"] == 7).all() and metrics["shared_evaluation"] is True
     config = json.loads((out / "config.json").read_text())
     assert config["run"]["scene"] == "zara1" and config["data"]["derivative"] == "central"
     assert config["train"]["learning_rate"] == 0.001 and config["history_rules"]["full_history"] == 7
@@ -73,3 +82,25 @@ def test_eth_ucy_command_reports_a_missing_split(tmp_path, capsys):
     assert cli.main(["eth-ucy", "--scene", "eth", "--eth-ucy-root", str(tmp_path), "--epochs", "1",
                      "--out", str(tmp_path / "o")]) == 2
     assert "no .txt files" in capsys.readouterr().err
+
+
+def test_shared_evaluation_pass_gives_each_rule_the_agents_and_errors_of_its_own_pass(small_root, one_thread):
+    """The shared pass is only valid if an agent's input does not depend on the
+    history rule: then the subset of the loosest pass holds the same agents and
+    the same most-likely errors as a pass of its own."""
+    torch.manual_seed(3)
+    model = Trajectron(ModelConfig.eth_ucy()).eval()
+    cfg = EthUcyRunConfig(scene="zara1", kde_samples=20)
+    shared = evaluate_split(model, cfg, small_root, progress=False)
+    separate = evaluate_split(model, dataclasses.replace(cfg, shared_evaluation=False), small_root, progress=False)
+    keys = ["scene", "t", "node"]
+    for rule, min_history in HISTORY_RULES.items():
+        a = shared[rule][0].sort_values(keys).reset_index(drop=True)
+        b = separate[rule][0].sort_values(keys).reset_index(drop=True)
+        assert len(a) > 0 and a[keys].equals(b[keys]), rule
+        assert (a["history_steps"] >= min_history).all() and a["history_steps"].equals(b["history_steps"])
+        for col in ("ade", "fde", "pred_x_last", "pred_y_last"):
+            np.testing.assert_allclose(a[col], b[col], rtol=0, atol=1e-5, err_msg=f"{rule} {col}")
+        assert np.isfinite(a[["ade_best", "fde_best"]].to_numpy()).all()
+    assert shared["original_rule"][1] == shared["full_history"][1]  # one pass, one time
+    assert len(shared["original_rule"][0]) > len(shared["full_history"][0])

@@ -35,6 +35,9 @@ def register(subparsers) -> None:
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
     parser.add_argument("--kde-samples", type=int, default=2000, help="samples per agent for KDE NLL")
     parser.add_argument("--best-of", type=int, default=20)
+    parser.add_argument("--separate-evaluation", action="store_true",
+                        help="evaluate each history rule in its own pass (as the runs committed before the "
+                             "shared pass; same most-likely errors, other random draws, ~40%% more time)")
     parser.add_argument("--eth-ucy-root", default=None, help="ETH/UCY folder (default: $RISKPRED_SHARED_DATA/eth_ucy)")
     add_device_arguments(parser)
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = EthUcyRunConfig(scene=args.scene, epochs=args.epochs, batch_size=args.batch_size,
                           learning_rate=args.learning_rate, seed=args.seed, augment=not args.no_augment,
                           derivative=args.derivative, best_of=args.best_of, kde_samples=args.kde_samples,
-                          device=args.device)
+                          shared_evaluation=not args.separate_evaluation, device=args.device)
     if distributed.launched_by_torchrun():
         info = distributed.init_from_env(args.device)
         try:
