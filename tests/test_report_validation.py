@@ -124,13 +124,13 @@ def test_causal_run_beside_its_central_counterpart(tmp_path):
 def test_runs_and_the_command_that_reproduces_each(tmp_path):
     _write_run(tmp_path, "zara1_causal", "zara1", 2, "causal", dict(PUBLISHED),
                run_config={"kde_samples": 20, "augment": False, "seed": 0, "batch_size": 256})
-    _write_run(tmp_path, "eth", "eth", 100, "central", dict(PUBLISHED))
+    _write_run(tmp_path, "eth", "eth", 100, "central", dict(PUBLISHED), run_config={"shared_evaluation": True})
     runs = validation.load_runs(tmp_path)
     assert [r.name for r in runs] == ["eth", "zara1_causal"]
     table = validation.runs_table(runs)
     assert table.loc["zara1_causal", "command"] == (
         f"riskpred eth-ucy --scene zara1 --epochs 2 --derivative causal --no-augment --kde-samples 20 "
-        f"--out {(tmp_path / 'zara1_causal').resolve()}")
+        f"--separate-evaluation --out {(tmp_path / 'zara1_causal').resolve()}")  # no shared_evaluation: older run
     assert table.loc["eth", "command"].startswith("riskpred eth-ucy --scene eth --epochs 100 --out ")
     assert table.loc["eth", "agents full_history"] == 10 and table.loc["eth", "agents original_rule"] == 14
     assert table.loc["eth", "commit"] == "0123456789"

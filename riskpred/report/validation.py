@@ -122,6 +122,8 @@ def reproduce_command(run: EthUcyRun) -> str:
         value = settings.get(field_name, defaults[field_name])
         if value != defaults[field_name]:
             parts.append(f"{option} {value}")
+    if not settings.get("shared_evaluation", False):  # a config without the field predates the shared pass
+        parts.append("--separate-evaluation")
     parts.append(f"--out {_display_path(run.directory)}")
     return " ".join(parts)
 
