@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import subprocess
 import time
 from dataclasses import dataclass
@@ -181,7 +182,6 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     import shutil
 
     from riskpred.experiment import load_trained
-    from riskpred.results import write_csv
 
     out_dir = Path(out_dir)
     if fresh and out_dir.exists():
@@ -193,12 +193,39 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     if not distributed.is_rank_zero():
         return {}
     model = load_trained(out_dir / "checkpoints", cfg.device)
+    training = {"epochs": len(result.epoch_losses),  # the history spans resumed epochs too
+                "train_examples_per_epoch": report["train_examples"],
+                "train_seconds_this_invocation": round(train_seconds, 1),
+                "epoch_losses": [h["PEDESTRIAN"] for h in result.epoch_losses]}
+    return _evaluate_and_write(model, cfg, out_dir, root, progress, training, commit)
+
+
+def evaluate_checkpoint(cfg: EthUcyRunConfig, checkpoint_dir: Path | str, out_dir: Path | str,
+                        root: Path | str | None = None, progress: bool = True) -> dict:
+    """Evaluate a trained checkpoint (e.g. the authors' released weights, after
+    ``riskpred import-weights``, or a run folder) exactly as ``run_eth_ucy``
+    evaluates its own model, without training; the same files, ``epochs`` read from the
+    checkpoint's name and ``checkpoint`` naming it."""
+    from riskpred.experiment import load_run
+
+    commit = source_commit()
+    checkpoint_dir = Path(checkpoint_dir)
+    model, path = load_run(checkpoint_dir, device=cfg.device)
+    if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
+        raise ValueError(f"checkpoint {checkpoint_dir}: not an ETH/UCY model (expected PEDESTRIAN at dt 0.4 s, "
+                         f"got {list(model.node_models)} at dt {model.cfg.dt})")
+    epoch = re.fullmatch(r"epoch_(\d+)\.pt", path.name)
+    training = {"epochs": int(epoch.group(1)) if epoch else None, "epoch_losses": [],
+                "checkpoint": str(path)}
+    return _evaluate_and_write(model, cfg, Path(out_dir), root, progress, training, commit)
+
+
+def _evaluate_and_write(model: Trajectron, cfg: EthUcyRunConfig, out_dir: Path, root, progress: bool,
+                        training: dict, commit: dict) -> dict:
+    from riskpred.results import write_csv
+
     evaluations = evaluate_split(model, cfg, root, progress)
-    metrics: dict = {"scene": cfg.scene, "epochs": len(result.epoch_losses),  # the history spans resumed epochs too
-                     "derivative": cfg.derivative,
-                     "train_examples_per_epoch": report["train_examples"],
-                     "train_seconds_this_invocation": round(train_seconds, 1),
-                     "epoch_losses": [h["PEDESTRIAN"] for h in result.epoch_losses],
+    metrics: dict = {"scene": cfg.scene, "derivative": cfg.derivative, **training,
                      "primary_rule": PRIMARY_RULE, "shared_evaluation": cfg.shared_evaluation, "rules": {}}
     for rule, (table, seconds) in evaluations.items():
         write_csv(table, out_dir / f"per_agent_{rule}.csv")
@@ -209,7 +236,10 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     write_json(out_dir / "metrics.json", metrics)
     write_json(out_dir / "config.json", {"run": dataclasses.asdict(cfg), "data": cfg.data_config().to_dict(),
                                          "model": json.loads(model.cfg.to_json()),
-                                         "train": dataclasses.asdict(cfg.train_config()),
+                                         # an evaluated checkpoint was trained elsewhere: its own config says how
+                                         "train": None if "checkpoint" in training
+                                         else dataclasses.asdict(cfg.train_config()),
+                                         "checkpoint": training.get("checkpoint"),
                                          "history_rules": HISTORY_RULES, **commit})
     return metrics
 

@@ -104,6 +104,25 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
                  device=cfg.device, progress=progress)
 
 
+def load_run(directory: Path | str, epoch: int = 0, device: str = "cpu") -> tuple[Trajectron, Path]:
+    """The model of a run folder and its checkpoint file: ``directory`` may be
+    the checkpoint directory itself (``riskpred import-weights``) or the run
+    folder above it (``riskpred train`` / ``eth-ucy`` keep theirs in
+    ``checkpoints/``); ``epoch`` 0 = the newest."""
+    from riskpred.train import checkpoint_path
+
+    directory = Path(directory)
+    for folder in (directory, directory / "checkpoints"):
+        path = checkpoint_path(folder, epoch) if epoch else latest_checkpoint(folder)
+        if path is not None and path.is_file():
+            state = load_checkpoint(path, map_location=device)
+            model = Trajectron(ModelConfig.from_dict(state["config"]["model"]))
+            model.load_state_dict(state["model"])
+            return model.to(device), path
+    which = f"epoch_{epoch:04d}.pt" if epoch else "epoch_*.pt"
+    raise FileNotFoundError(f"{directory}: no checkpoint {which} in it or in its checkpoints/ folder")
+
+
 def load_trained(out_dir: Path, device: str = "cpu") -> Trajectron:
     """The model of the last checkpoint in ``out_dir``."""
     ckpt = latest_checkpoint(out_dir)

@@ -68,6 +68,16 @@ def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys,
     rows = validation_table(tmp_path)
     assert len(rows) == 2 * len(METRIC_KEYS) and set(rows["rule"]) == {"full_history", "original_rule"}
 
+    # --checkpoint evaluates a trained model without training, exactly as the run evaluated it (same seed)
+    assert cli.main(base[:-1] + [str(tmp_path / "evaluated"), "--checkpoint", str(out)]) == 0
+    evaluated = json.loads((tmp_path / "evaluated" / "metrics.json").read_text())
+    assert evaluated["epochs"] == 2 and evaluated["epoch_losses"] == []
+    assert evaluated["checkpoint"].endswith("epoch_0002.pt")
+    for rule in ("full_history", "original_rule"):
+        for key in METRIC_KEYS:
+            assert evaluated["rules"][rule][key] == metrics["rules"][rule][key], (rule, key)
+    assert json.loads((tmp_path / "evaluated" / "config.json").read_text())["train"] is None
+
 
 def test_eth_ucy_run_config_rejects_bad_values():
     with pytest.raises(ValueError, match="scene"):
@@ -104,3 +114,21 @@ def test_shared_evaluation_pass_gives_each_rule_the_agents_and_errors_of_its_own
         assert np.isfinite(a[["ade_best", "fde_best"]].to_numpy()).all()
     assert shared["original_rule"][1] == shared["full_history"][1]  # one pass, one time
     assert len(shared["original_rule"][0]) > len(shared["full_history"][0])
+
+
+def test_eth_ucy_evaluates_the_released_weights(shared_data, small_root, tmp_path, capsys, one_thread):
+    weights = shared_data / "trajectron_weights" / "eth_ucy"
+    assert cli.main(["import-weights", "--weights", str(weights / "zara1_attention_radius_3-100.npz"),
+                     "--config", str(weights / "zara1_attention_radius_3.config.json"),
+                     "--out", str(tmp_path / "released")]) == 0
+    assert cli.main(["eth-ucy", "--scene", "zara1", "--eth-ucy-root", str(small_root), "--kde-samples", "20",
+                     "--checkpoint", str(tmp_path / "released"), "--out", str(tmp_path / "out")]) == 0
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["epochs"] == 100 and not (tmp_path / "out" / "checkpoints").exists()  # nothing trained
+    assert 0 < metrics["best_of_20_fde"] < metrics["ml_fde"] < 2.0  # a trained model on its own held-out scene
+
+
+def test_eth_ucy_checkpoint_must_be_an_eth_ucy_model(tmp_path, capsys):
+    assert cli.main(["eth-ucy", "--scene", "eth", "--checkpoint", str(tmp_path / "none"),
+                     "--out", str(tmp_path / "o")]) == 2
+    assert "none: no checkpoint epoch_*.pt" in capsys.readouterr().err

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from model_factory import make_batch
-from riskpred.commands.diagnose_latent import resolve_run
+from riskpred.experiment import load_run
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.latent import (
@@ -88,17 +88,17 @@ def test_bad_horizon_and_short_futures_are_refused():
         latent_diagnostics(model, [b])
 
 
-def test_resolve_run_finds_checkpoints_in_the_train_layout(tmp_path):
+def test_load_run_finds_checkpoints_in_the_train_layout(tmp_path):
     model, _ = _tiny_model("PEDESTRIAN")
     config = {"model": json.loads(model.cfg.to_json())}
     run = tmp_path / "run"
     save_checkpoint(checkpoint_path(run / "checkpoints", 2), 2, model, {}, {}, [], config)
-    loaded, path = resolve_run(run)
+    loaded, path = load_run(run)
     assert path.name == "epoch_0002.pt"
     for key, value in model.state_dict().items():
         assert torch.equal(loaded.state_dict()[key], value)
     with pytest.raises(FileNotFoundError, match="epoch_0005.pt"):
-        resolve_run(run, epoch=5)
+        load_run(run, epoch=5)
 
 
 def test_compare_latent_stacks_models_on_the_same_examples():

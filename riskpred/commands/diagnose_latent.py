@@ -36,34 +36,17 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def resolve_run(directory: Path, epoch: int = 0):
-    """The model of a run folder: ``directory`` itself or its ``checkpoints``
-    subfolder (where ``riskpred train`` keeps them); ``epoch`` 0 = newest."""
-    from riskpred.model.config import ModelConfig
-    from riskpred.model.trajectron import Trajectron
-    from riskpred.train import checkpoint_path, latest_checkpoint, load_checkpoint
-
-    for folder in (directory, directory / "checkpoints"):
-        path = checkpoint_path(folder, epoch) if epoch else latest_checkpoint(folder)
-        if path is not None and path.is_file():
-            state = load_checkpoint(path)
-            model = Trajectron(ModelConfig.from_dict(state["config"]["model"]))
-            model.load_state_dict(state["model"])
-            return model, path
-    which = f"epoch_{epoch:04d}.pt" if epoch else "epoch_*.pt"
-    raise FileNotFoundError(f"--run {directory}: no checkpoint {which} in it or in its checkpoints/ folder")
-
-
 def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from riskpred.datasets import dataset_location, experiment_splits, load_scenes
+    from riskpred.experiment import load_run
     from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches, latent_diagnostics, summarize_latent
     from riskpred.results import write_csv
 
     apply_threads(args.threads)
     config = LatentDiagnosticsConfig(horizon=args.horizon, standing_speed=args.standing_speed)
-    models = [(Path(d), *resolve_run(Path(d), args.epoch)) for d in args.run]
+    models = [(Path(d), *load_run(Path(d), args.epoch)) for d in args.run]
     root, version = dataset_location(args.dataroot, args.version)
     train_split, test_split = experiment_splits(root, version)
     scenes, _ = load_scenes(root, version, train_split if args.split == "train" else test_split)

@@ -40,6 +40,9 @@ def register(subparsers) -> None:
                              "shared pass; same most-likely errors, other random draws, ~40%% more time)")
     parser.add_argument("--eth-ucy-root", default=None, help="ETH/UCY folder (default: $RISKPRED_SHARED_DATA/eth_ucy)")
     add_device_arguments(parser)
+    parser.add_argument("--checkpoint", default=None,
+                        help="evaluate this checkpoint directory (riskpred train / import-weights, e.g. the "
+                             "authors' released weights) the same way instead of training; one process only")
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
     parser.add_argument("--out", required=True, help="output folder")
     parser.set_defaults(func=run)
@@ -49,14 +52,18 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from riskpred import distributed
-    from riskpred.eth_ucy_experiment import METRIC_KEYS, EthUcyRunConfig, run_eth_ucy
+    from riskpred.eth_ucy_experiment import METRIC_KEYS, EthUcyRunConfig, evaluate_checkpoint, run_eth_ucy
 
     apply_threads(args.threads)
     cfg = EthUcyRunConfig(scene=args.scene, epochs=args.epochs, batch_size=args.batch_size,
                           learning_rate=args.learning_rate, seed=args.seed, augment=not args.no_augment,
                           derivative=args.derivative, best_of=args.best_of, kde_samples=args.kde_samples,
                           shared_evaluation=not args.separate_evaluation, device=args.device)
-    if distributed.launched_by_torchrun():
+    if args.checkpoint:
+        if distributed.launched_by_torchrun():
+            raise ValueError("--checkpoint: evaluation runs in one process; launch it without torchrun")
+        metrics = evaluate_checkpoint(cfg, args.checkpoint, args.out, args.eth_ucy_root)
+    elif distributed.launched_by_torchrun():
         info = distributed.init_from_env(args.device)
         try:
             if args.fresh and info.rank == 0 and Path(args.out).exists():
