@@ -162,3 +162,27 @@ def test_empty_results_folder(tmp_path):
     message = validation.status_message([], "results/eth_ucy")
     assert "No result files found" in message and "riskpred eth-ucy --scene" in message
     assert isinstance(validation.plot_epoch_losses([]), Figure)
+
+
+def test_released_comparison_sets_the_released_weights_beside_published_and_our_longest_run():
+    released = {k: v * 1.02 for k, v in PUBLISHED.items()}
+    ours_short = {k: v * 1.5 for k, v in PUBLISHED.items()}
+    ours_long = {k: v * 1.2 for k, v in PUBLISHED.items()}
+    yes = {k: True for k in METRIC_KEYS}
+    no = {k: False for k in METRIC_KEYS}
+    released_long = pd.DataFrame(_long_rows("zara1", "zara1", "central", 100, "full_history", released, PUBLISHED, yes)
+                                 + _long_rows("eth", "eth", "central", 100, "full_history", released, {}, {}))
+    ours = pd.DataFrame(_long_rows("zara1", "zara1", "central", 20, "full_history", ours_short, PUBLISHED, no)
+                        + _long_rows("zara1_long", "zara1", "central", 60, "full_history", ours_long, PUBLISHED, no)
+                        + _long_rows("zara1_causal", "zara1", "causal", 80, "full_history", released, PUBLISHED, yes))
+    table = validation.released_comparison(ours, released_long, "full_history")
+    assert list(table.index.get_level_values("scene").unique()) == ["eth", "zara1"]
+    row = table.loc[("zara1", "ML FDE")]
+    assert row["released"] == pytest.approx(0.79 * 1.02) and row["published"] == 0.79
+    assert row["our run"] == "zara1_long (60 epochs)"  # the central run with the most epochs, never the causal one
+    assert row["ours - released"] == pytest.approx(0.79 * (1.2 - 1.02))
+    assert (row["target released"], row["target ours"]) == ("✓", "✗")
+    eth = table.loc[("eth", "KDE NLL")]
+    assert pd.isna(eth["our run"]) and np.isnan(eth["ours"]) and eth["target released"] == "n/a"
+    assert validation.released_comparison(ours, pd.DataFrame(), "full_history").empty
+    assert validation.released_comparison(pd.DataFrame(), released_long, "full_history")["our run"].isna().all()

@@ -276,6 +276,49 @@ def derivative_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
     return pd.DataFrame(out).set_index(index_names)[columns]
 
 
+def released_comparison(long_table: pd.DataFrame, released_table: pd.DataFrame, rule: str) -> pd.DataFrame:
+    """The authors' released weights, evaluated by riskpred exactly as our runs
+    (``riskpred eth-ucy --checkpoint``), beside the published numbers and our
+    central run of the same split with the most epochs; one row per (scene,
+    metric) under ``rule``. Where the released weights miss a published
+    number too, the gap is the evaluation's, not our training's; ``ours -
+    released`` is what training still has to close."""
+    columns = ["published", "released", "target released", "our run", "ours", "ours - released", "target ours"]
+    empty = pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=["scene", "metric"]))
+    if released_table.empty:
+        return empty
+    _check_long(released_table)
+    released = released_table[released_table["rule"] == rule]
+    ours = long_table[(long_table["rule"] == rule) & (long_table["derivative"] == "central")] \
+        if not long_table.empty else long_table
+    out = []
+    for scene in sorted(set(released["scene"]), key=_split_rank):
+        rel = released[released["scene"] == scene]
+        if rel["run"].nunique() > 1:
+            raise ValueError(f"released results: split {scene!r} has {rel['run'].nunique()} runs "
+                             f"({sorted(set(rel['run']))}); expected one per split")
+        rel = rel.set_index("metric")
+        mine = ours[ours["scene"] == scene] if len(ours) else ours
+        run = mine.sort_values(["epochs", "run"], ascending=[False, True])["run"].iloc[0] if len(mine) else None
+        mine = mine[mine["run"] == run].set_index("metric") if run is not None else None
+        for key in METRIC_KEYS:
+            if key not in rel.index:
+                continue
+            r = rel.loc[key]
+            row = {"scene": scene, "metric": METRIC_LABELS[key], "published": float(r["published"]),
+                   "released": float(r["ours"]), "target released": _mark(r["within_target"]),
+                   "our run": None, "ours": np.nan, "ours - released": np.nan, "target ours": NO_REFERENCE}
+            if mine is not None and key in mine.index:
+                m = mine.loc[key]
+                row.update({"our run": f"{run} ({int(m['epochs'])} epochs)", "ours": float(m["ours"]),
+                            "ours - released": float(m["ours"]) - float(r["ours"]),
+                            "target ours": _mark(m["within_target"])})
+            out.append(row)
+    if not out:
+        return empty
+    return pd.DataFrame(out).set_index(["scene", "metric"])[columns]
+
+
 def plot_epoch_losses(runs: Sequence[EthUcyRun], columns: int = 3) -> Figure:
     """The training loss of every epoch (the Trajectron++ objective averaged
     over the epoch's batches, ``metrics.json`` ``epoch_losses``), one panel per
