@@ -214,6 +214,11 @@ def evaluate_checkpoint(cfg: EthUcyRunConfig, checkpoint_dir: Path | str, out_di
     if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
         raise ValueError(f"checkpoint {checkpoint_dir}: not an ETH/UCY model (expected PEDESTRIAN at dt 0.4 s, "
                          f"got {list(model.node_models)} at dt {model.cfg.dt})")
+    run_config = checkpoint_dir / "config.json"  # a run folder of riskpred eth-ucy says how it was trained
+    trained = json.loads(run_config.read_text()).get("run") if run_config.is_file() else None
+    if isinstance(trained, dict) and trained.get("derivative", cfg.derivative) != cfg.derivative:
+        raise ValueError(f"{run_config}: the model was trained with derivative {trained['derivative']!r}, "
+                         f"the evaluation asks for {cfg.derivative!r} (pass --derivative {trained['derivative']})")
     epoch = re.fullmatch(r"epoch_(\d+)\.pt", path.name)
     training = {"epochs": int(epoch.group(1)) if epoch else None, "epoch_losses": [],
                 "checkpoint": str(path)}

@@ -77,6 +77,9 @@ def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys,
         for key in METRIC_KEYS:
             assert evaluated["rules"][rule][key] == metrics["rules"][rule][key], (rule, key)
     assert json.loads((tmp_path / "evaluated" / "config.json").read_text())["train"] is None
+    # a run folder records its derivative: evaluating it with the other one is refused in one line
+    assert cli.main(base[:-1] + [str(tmp_path / "wrong"), "--checkpoint", str(out), "--derivative", "causal"]) == 2
+    assert "trained with derivative 'central'" in capsys.readouterr().err
 
 
 def test_eth_ucy_run_config_rejects_bad_values():
