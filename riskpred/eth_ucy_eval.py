@@ -104,9 +104,9 @@ def _pruned_errors(pred: torch.Tensor, truth: torch.Tensor, fut_len: torch.Tenso
 def evaluate_eth_ucy(model: Trajectron, scene: str, cfg: Optional[EthUcyEvalConfig] = None,
                      root: Path | str | None = None, data_config: Optional[DataConfig] = None,
                      progress: bool = True) -> pd.DataFrame:
-    """Per-agent table of one ETH/UCY test split: scene, (file,) t, node,
-    history_steps (past steps the input holds, at most max_history), ade, fde,
-    pred_x_last, pred_y_last (+ ade_best, fde_best, kde_nll when asked)."""
+    """Per-agent table of one ETH/UCY test split: scene, (file,) t, node, ade,
+    fde, pred_x_last, pred_y_last, history_steps (past steps the input holds,
+    at most max_history) (+ ade_best, fde_best, kde_nll when asked)."""
     cfg = cfg or EthUcyEvalConfig()
     data_config = dataclasses.replace(data_config or eth_ucy_config(), prediction_horizon=cfg.horizon)
     scenes, files = load_test_files(root or default_eth_ucy_root(), scene, data_config)
@@ -128,9 +128,9 @@ def evaluate_eth_ucy(model: Trajectron, scene: str, cfg: Optional[EthUcyEvalConf
         row = {"scene": f"{scene}_test", "file": np.asarray(files, dtype=object)[si],
                "t": batch.timestep.cpu().numpy(),
                "node": np.asarray([scenes[s].agent_id[a] for s, a in zip(si, ai)], dtype=object),
-               "history_steps": (data_config.max_history - batch.first_history_index).cpu().numpy(),
                "ade": ade.cpu().numpy(), "fde": fde.cpu().numpy(),
-               "pred_x_last": last[:, 0].cpu().numpy(), "pred_y_last": last[:, 1].cpu().numpy()}
+               "pred_x_last": last[:, 0].cpu().numpy(), "pred_y_last": last[:, 1].cpu().numpy(),
+               "history_steps": (data_config.max_history - batch.first_history_index).cpu().numpy()}
         if n_samples:
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=generator)))

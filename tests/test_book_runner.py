@@ -96,6 +96,6 @@ def test_book_plan_ends_with_the_baseline_validation():
     validation = plan[-1]
     assert "results_dir" in profile.parameters, "the profile's experiment folder exists under this name"
     assert profile.parameters_for(validation) == {}, "the chapter reads results/eth_ucy, not the experiment folder"
-    assert book.declared_parameters(book.NOTEBOOK_DIR / validation.source) == {"results_dir"}
+    assert book.declared_parameters(book.NOTEBOOK_DIR / validation.source) == {"results_dir", "released_dir"}
     toc = (book.REPO_ROOT / "_toc.yml").read_text()
     assert toc.index("notebooks/05_released_models") < toc.index("notebooks/06_baseline_validation")

@@ -16,7 +16,7 @@ def register(subparsers) -> None:
         "evaluate", help="evaluate a checkpoint on an ETH/UCY test split (the original's protocol)",
         description="Predict 12 steps (4.8 s) for every agent of the test split with >= 7 history and 12 future "
                     "steps, and write DIR/per_example.csv (scene, [file,] t, node, ade, fde, pred_x_last, "
-                    "pred_y_last [, ade_best, fde_best, kde_nll]) and DIR/metrics.json (means, agent count, "
+                    "pred_y_last, history_steps [, ade_best, fde_best, kde_nll]) and DIR/metrics.json (means, agent count, "
                     "mode, checkpoint, timing). univ's test split has two files: its key is (file, t, node).")
     parser.add_argument("--checkpoint", required=True, help="checkpoint directory (riskpred train / import-weights)")
     parser.add_argument("--eth-ucy", required=True, choices=SPLITS, metavar="SCENE",
