@@ -64,6 +64,14 @@ class EthUcyEvalConfig:
             raise ValueError("EthUcyEvalConfig: horizon and batch_size must be >= 1, best_of and kde_samples >= 0")
 
 
+def require_eth_ucy_model(model: Trajectron, source: str) -> None:
+    """Refuse a model that cannot be evaluated on ETH/UCY (no PEDESTRIAN node
+    model, or a step other than 0.4 s); ``source`` names where it came from."""
+    if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
+        raise ValueError(f"{source}: not an ETH/UCY model (expected PEDESTRIAN at dt 0.4 s, "
+                         f"got {list(model.node_models)} at dt {model.cfg.dt})")
+
+
 def default_eth_ucy_root() -> Path:
     return paths.shared_data() / "eth_ucy"
 

@@ -40,7 +40,7 @@ from riskpred import distributed, paths
 from riskpred.data.config import DERIVATIVE_MODES, DataConfig, eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS, load_eth_ucy
 from riskpred.data.examples import ExampleBuilder, iterate_batches
-from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy, published_eth_ucy_table
+from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy, published_eth_ucy_table, require_eth_ucy_model
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.train import TrainConfig, TrainResult, train, write_json
@@ -211,9 +211,7 @@ def evaluate_checkpoint(cfg: EthUcyRunConfig, checkpoint_dir: Path | str, out_di
     commit = source_commit()
     checkpoint_dir = Path(checkpoint_dir)
     model, path = load_run(checkpoint_dir, device=cfg.device)
-    if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
-        raise ValueError(f"checkpoint {checkpoint_dir}: not an ETH/UCY model (expected PEDESTRIAN at dt 0.4 s, "
-                         f"got {list(model.node_models)} at dt {model.cfg.dt})")
+    require_eth_ucy_model(model, f"checkpoint {checkpoint_dir}")
     run_config = checkpoint_dir / "config.json"  # a run folder of riskpred eth-ucy says how it was trained
     trained = json.loads(run_config.read_text()).get("run") if run_config.is_file() else None
     if isinstance(trained, dict) and trained.get("derivative", cfg.derivative) != cfg.derivative:

@@ -135,3 +135,11 @@ def test_eth_ucy_checkpoint_must_be_an_eth_ucy_model(tmp_path, capsys):
     assert cli.main(["eth-ucy", "--scene", "eth", "--checkpoint", str(tmp_path / "none"),
                      "--out", str(tmp_path / "o")]) == 2
     assert "none: no checkpoint epoch_*.pt" in capsys.readouterr().err
+
+
+def test_a_model_of_another_step_is_refused_for_eth_ucy():
+    from riskpred.eth_ucy_eval import require_eth_ucy_model
+
+    require_eth_ucy_model(Trajectron(ModelConfig.eth_ucy()), "ok")
+    with pytest.raises(ValueError, match=r"here: not an ETH/UCY model .* at dt 0\.5"):
+        require_eth_ucy_model(Trajectron(dataclasses.replace(ModelConfig.eth_ucy(), dt=0.5)), "here")

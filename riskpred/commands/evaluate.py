@@ -36,7 +36,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from riskpred.eth_ucy_eval import EthUcyEvalConfig, summary, timed_evaluation
+    from riskpred.eth_ucy_eval import EthUcyEvalConfig, require_eth_ucy_model, summary, timed_evaluation
     from riskpred.experiment import load_trained
     from riskpred.results import write_csv
     from riskpred.train import latest_checkpoint, write_json
@@ -44,9 +44,7 @@ def run(args: argparse.Namespace) -> int:
     apply_threads(args.threads)
     checkpoint = Path(args.checkpoint)
     model = load_trained(checkpoint, args.device)
-    if "PEDESTRIAN" not in model.node_models or model.cfg.dt != 0.4:
-        raise ValueError(f"--checkpoint {checkpoint}: not an ETH/UCY model (expected PEDESTRIAN at dt 0.4 s, "
-                         f"got {list(model.node_models)} at dt {model.cfg.dt})")
+    require_eth_ucy_model(model, f"--checkpoint {checkpoint}")
     cfg = EthUcyEvalConfig(mode=args.mode, batch_size=args.batch_size, best_of=args.best_of,
                            kde_samples=args.kde_samples, seed=args.seed, device=args.device)
     table, seconds = timed_evaluation(model, args.eth_ucy, cfg, args.eth_ucy_root)
