@@ -95,9 +95,10 @@ def test_counts_and_summary_per_rule_and_derivative(tmp_path):
     _write_run(tmp_path, "eth", "eth", 100, "central", {**worse, "ml_ade": 0.5}, {"ml_ade": 0.71})
     _write_run(tmp_path, "zara1", "zara1", 100, "central", {k: PUBLISHED[k] for k in METRIC_KEYS})
     _write_run(tmp_path, "zara1_causal", "zara1", 50, "causal", worse)
+    _write_run(tmp_path, "zara1_short", "zara1", 20, "central", worse)  # a shorter run of a split: not counted
     counts = validation.target_counts(validation_table(tmp_path))
     central = counts.loc[("full_history", "central")]
-    assert (central["runs"], central["splits"], central["cells"], central["met"]) == (2, 2, 6, 6)
+    assert (central["splits"], central["cells"], central["met"]) == (2, 6, 6)
     assert counts.loc[("full_history", "causal"), "met"] == 0
     # the original rule is 0.1 worse everywhere: zara1's ADE/FDE (all but the NLL) miss, eth's 0.6 < 0.71 meets
     assert counts.loc[("original_rule", "central"), "met"] == 2
@@ -119,6 +120,28 @@ def test_causal_run_beside_its_central_counterpart(tmp_path):
     assert np.allclose(table["causal - central"], 0.25)
     assert list(table["target central"]) == ["✓"] * 5 and table.loc[(slice(None),) * 3 + ("KDE NLL",),
                                                                     "target causal"].item() == "✗"
+
+
+def test_longest_run_per_split_and_derivative_and_what_longer_training_bought(tmp_path):
+    values = {k: PUBLISHED[k] for k in METRIC_KEYS}
+    _write_run(tmp_path, "univ_20ep", "univ", 20, "central", {k: v + 0.3 for k, v in values.items()})
+    _write_run(tmp_path, "univ", "univ", 100, "central", values)
+    _write_run(tmp_path, "univ_60ep", "univ", 60, "central", {k: v + 0.1 for k, v in values.items()})
+    _write_run(tmp_path, "eth", "eth", 20, "central", values)  # one length only: no comparison
+    _write_run(tmp_path, "zara1_causal_a", "zara1", 40, "causal", values)
+    _write_run(tmp_path, "zara1_causal_b", "zara1", 40, "causal", values)  # tie: the first name is kept
+    long_table = validation_table(tmp_path)
+    kept = validation.longest_runs(long_table).drop_duplicates("run")
+    assert sorted(kept["run"]) == ["eth", "univ", "zara1_causal_a"]
+    table = validation.epochs_comparison(long_table, "full_history")
+    assert len(table) == len(METRIC_KEYS)
+    assert set(table.index.get_level_values("shorter run")) == {"univ_20ep (20 epochs)"}  # shortest, not 60
+    assert set(table.index.get_level_values("longer run")) == {"univ (100 epochs)"}
+    assert np.allclose(table["longer - shorter"], -0.3)
+    assert list(table["target longer"]) == ["✓"] * 5
+    assert list(table.columns) == ["shorter", "longer", "longer - shorter", "published", "target shorter",
+                                   "target longer"]
+    assert validation.epochs_comparison(pd.DataFrame(), "full_history").empty
 
 
 def test_runs_and_the_command_that_reproduces_each(tmp_path):

@@ -14,9 +14,10 @@ __all__ = [
     "default_paper_path", "paper_differences", "paper_tables", "reference_frame",
 ]
 from riskpred.report.validation import (  # noqa: E402  the baseline-validation chapter (06)
-    EthUcyRun, derivative_comparison, load_runs, plot_epoch_losses, runs_table, target_counts, target_summary,
-    wide_validation_table,
+    EthUcyRun, derivative_comparison, epochs_comparison, load_runs, longest_runs, plot_epoch_losses,
+    released_comparison, runs_table, target_counts, target_summary, wide_validation_table,
 )
 
-__all__ += ["EthUcyRun", "derivative_comparison", "load_runs", "plot_epoch_losses", "runs_table", "target_counts",
-            "target_summary", "wide_validation_table"]
+__all__ += ["EthUcyRun", "derivative_comparison", "epochs_comparison", "load_runs", "longest_runs",
+            "plot_epoch_losses", "released_comparison", "runs_table", "target_counts", "target_summary",
+            "wide_validation_table"]

@@ -210,20 +210,33 @@ def wide_validation_table(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
     return _sort_rows(wide)
 
 
+def longest_runs(long_table: pd.DataFrame) -> pd.DataFrame:
+    """The rows of each split's longest-trained run per derivative (the most
+    epochs, the nearest to the published protocol; ties: the first run name),
+    so that a split counts once however many shorter runs it also has."""
+    if long_table.empty:
+        return long_table
+    _check_long(long_table)
+    runs = long_table.drop_duplicates("run")[["run", "scene", "derivative", "epochs"]]
+    kept = runs.sort_values(["epochs", "run"], ascending=[False, True]).drop_duplicates(["scene", "derivative"])
+    return long_table[long_table["run"].isin(set(kept["run"]))]
+
+
 def target_counts(long_table: pd.DataFrame) -> pd.DataFrame:
-    """Per history rule and derivative: the runs and splits behind it, the
-    (run, metric) cells with a published number and how many meet the target."""
-    columns = ["runs", "splits", "cells", "met"]
+    """Per history rule and derivative: the splits behind it (each by its
+    longest-trained run, ``longest_runs``), the (split, metric) cells with a
+    published number and how many meet the target."""
+    columns = ["splits", "cells", "met"]
     index = pd.MultiIndex.from_tuples([], names=["rule", "derivative"])
     if long_table.empty:
         return pd.DataFrame(columns=columns, index=index)
-    _check_long(long_table)
-    judged = long_table[long_table["within_target"].notna()]
+    judged = longest_runs(long_table)
+    judged = judged[judged["within_target"].notna()]
     if judged.empty:
         return pd.DataFrame(columns=columns, index=index)
     judged = judged.assign(met=judged["within_target"].astype(bool))
-    counts = judged.groupby(["rule", "derivative"]).agg(runs=("run", "nunique"), splits=("scene", "nunique"),
-                                                         cells=("metric", "size"), met=("met", "sum"))
+    counts = judged.groupby(["rule", "derivative"]).agg(splits=("scene", "nunique"), cells=("metric", "size"),
+                                                         met=("met", "sum"))
     order = sorted(counts.index, key=lambda k: (list(HISTORY_RULES).index(k[0]) if k[0] in HISTORY_RULES
                                                  else len(HISTORY_RULES), k[1] != "central", k[1]))
     return counts.loc[order, columns].astype(int)
@@ -231,31 +244,59 @@ def target_counts(long_table: pd.DataFrame) -> pd.DataFrame:
 
 def target_summary(long_table: pd.DataFrame, primary_rule: str) -> str:
     """The chapter's last line: how many (split, metric) cells meet the target,
-    per history rule (the primary first) and derivative."""
+    per history rule (the primary first) and derivative, each split by its
+    longest-trained run."""
     counts = target_counts(long_table)
     if counts.empty:
         return "No (split, metric) cell has both our result and a published number: no target was checked."
     parts = []
     for (rule, derivative), row in sorted(counts.iterrows(), key=lambda item: item[0][0] != primary_rule):
-        cell = "(split, metric)" if row["runs"] == row["splits"] else "(run, metric)"
         label = f"{rule}{' (primary)' if rule == primary_rule else ''}, {derivative}"
-        parts.append(f"{label}: {row['met']} of {row['cells']} {cell} cells over {row['splits']} split(s)")
+        parts.append(f"{label}: {row['met']} of {row['cells']} (split, metric) cells over {row['splits']} split(s)")
     return ("Cells within target (ADE/FDE within 5 % of published or better, KDE NLL within 0.15 nats or "
-            "better): " + "; ".join(parts) + ".")
+            "better; each split by its longest-trained run): " + "; ".join(parts) + ".")
+
+
+def _side_by_side(rows: pd.DataFrame, first: str, second: str, labels: tuple[str, str],
+                  keys: dict) -> list[dict]:
+    """One dict per metric: runs ``first`` and ``second`` of ``rows`` (one
+    rule) under the column names ``labels``, second minus first, the
+    published number and both targets; ``keys`` come first in each dict."""
+    a_label, b_label = labels
+    by_run = {name: rows[rows["run"] == name].set_index("metric") for name in (first, second)}
+    out = []
+    for key in METRIC_KEYS:
+        a, b = by_run[first].loc[key], by_run[second].loc[key]
+        out.append({**keys, "metric": METRIC_LABELS[key], a_label: float(a["ours"]), b_label: float(b["ours"]),
+                    f"{b_label} - {a_label}": float(b["ours"]) - float(a["ours"]), "published": float(a["published"]),
+                    f"target {a_label}": _mark(a["within_target"]), f"target {b_label}": _mark(b["within_target"])})
+    return out
+
+
+def _pair_frame(out: list[dict], index_names: list[str], labels: tuple[str, str]) -> pd.DataFrame:
+    a, b = labels
+    columns = [a, b, f"{b} - {a}", "published", f"target {a}", f"target {b}"]
+    if not out:
+        return pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=index_names))
+    return pd.DataFrame(out).set_index(index_names)[columns]
+
+
+def _runs_of(long_table: pd.DataFrame, rule: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The rows of ``rule`` and one row per run (run, scene, epochs, derivative)."""
+    rows = long_table[long_table["rule"] == rule]
+    return rows, rows.drop_duplicates("run")[["run", "scene", "epochs", "derivative"]]
 
 
 def derivative_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
     """Each causal-derivative run beside the central run of the same split (the
     one with the closest number of epochs, then the most), one row per metric:
     both values, causal minus central, the published number and both targets."""
-    columns = ["central", "causal", "causal - central", "published", "target central", "target causal"]
     index_names = ["scene", "central run", "causal run", "metric"]
-    empty = pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=index_names))
+    labels = ("central", "causal")
     if long_table.empty:
-        return empty
+        return _pair_frame([], index_names, labels)
     _check_long(long_table)
-    rows = long_table[long_table["rule"] == rule]
-    runs = rows.drop_duplicates("run")[["run", "scene", "epochs", "derivative"]]
+    rows, runs = _runs_of(long_table, rule)
     out = []
     for causal in runs[runs["derivative"] == "causal"].itertuples():
         central = runs[(runs["derivative"] == "central") & (runs["scene"] == causal.scene)]
@@ -263,17 +304,40 @@ def derivative_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
             continue
         gap = (central["epochs"] - causal.epochs).abs()
         central = central.assign(gap=gap).sort_values(["gap", "epochs", "run"], ascending=[True, False, True]).iloc[0]
-        by_metric = {name: rows[rows["run"] == name].set_index("metric") for name in (central["run"], causal.run)}
-        for key in METRIC_KEYS:
-            a, b = by_metric[central["run"]].loc[key], by_metric[causal.run].loc[key]
-            out.append({"scene": causal.scene, "central run": f"{central['run']} ({central['epochs']} epochs)",
-                        "causal run": f"{causal.run} ({causal.epochs} epochs)", "metric": METRIC_LABELS[key],
-                        "central": float(a["ours"]), "causal": float(b["ours"]),
-                        "causal - central": float(b["ours"]) - float(a["ours"]), "published": float(a["published"]),
-                        "target central": _mark(a["within_target"]), "target causal": _mark(b["within_target"])})
-    if not out:
-        return empty
-    return pd.DataFrame(out).set_index(index_names)[columns]
+        keys = {"scene": causal.scene, "central run": f"{central['run']} ({central['epochs']} epochs)",
+                "causal run": f"{causal.run} ({causal.epochs} epochs)"}
+        out += _side_by_side(rows, central["run"], causal.run, labels, keys)
+    return _pair_frame(out, index_names, labels)
+
+
+def epochs_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
+    """What longer training bought: for each split and derivative with runs of
+    different lengths, its shortest run beside its longest (``longest_runs``),
+    one row per metric under ``rule``; ``longer - shorter`` below 0 means the
+    longer run is better."""
+    index_names = ["scene", "derivative", "shorter run", "longer run", "metric"]
+    labels = ("shorter", "longer")
+    if long_table.empty:
+        return _pair_frame([], index_names, labels)
+    _check_long(long_table)
+    rows, runs = _runs_of(long_table, rule)
+    out = []
+    for (scene, derivative), group in runs.groupby(["scene", "derivative"], sort=False):
+        if group["epochs"].nunique() < 2:
+            continue
+        ordered = group.sort_values(["epochs", "run"], ascending=[False, True])
+        longer = ordered.iloc[0]
+        shorter = ordered[ordered["epochs"] == ordered["epochs"].min()].sort_values("run").iloc[0]
+        keys = {"scene": scene, "derivative": derivative,
+                "shorter run": f"{shorter['run']} ({shorter['epochs']} epochs)",
+                "longer run": f"{longer['run']} ({longer['epochs']} epochs)"}
+        out += _side_by_side(rows, shorter["run"], longer["run"], labels, keys)
+    frame = _pair_frame(out, index_names, labels)
+    if len(frame):
+        order = frame.index.to_frame(index=False)
+        keys = list(zip(order["scene"].map(_split_rank), order["derivative"] != "central"))
+        frame = frame.iloc[sorted(range(len(frame)), key=keys.__getitem__)]
+    return frame
 
 
 def released_comparison(long_table: pd.DataFrame, released_table: pd.DataFrame, rule: str) -> pd.DataFrame:
@@ -299,7 +363,7 @@ def released_comparison(long_table: pd.DataFrame, released_table: pd.DataFrame, 
                              f"({sorted(set(rel['run']))}); expected one per split")
         rel = rel.set_index("metric")
         mine = ours[ours["scene"] == scene] if len(ours) else ours
-        run = mine.sort_values(["epochs", "run"], ascending=[False, True])["run"].iloc[0] if len(mine) else None
+        run = longest_runs(mine)["run"].iloc[0] if len(mine) else None
         mine = mine[mine["run"] == run].set_index("metric") if run is not None else None
         for key in METRIC_KEYS:
             if key not in rel.index:
