@@ -282,7 +282,11 @@ def _pair_frame(out: list[dict], index_names: list[str], labels: tuple[str, str]
 
 
 def _runs_of(long_table: pd.DataFrame, rule: str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The rows of ``rule`` and one row per run (run, scene, epochs, derivative)."""
+    """The rows of ``rule`` and one row per run (run, scene, epochs, derivative);
+    both empty, with those columns, for an empty table."""
+    if long_table.empty:
+        return pd.DataFrame(columns=LONG_COLUMNS), pd.DataFrame(columns=["run", "scene", "epochs", "derivative"])
+    _check_long(long_table)
     rows = long_table[long_table["rule"] == rule]
     return rows, rows.drop_duplicates("run")[["run", "scene", "epochs", "derivative"]]
 
@@ -293,9 +297,6 @@ def derivative_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
     both values, causal minus central, the published number and both targets."""
     index_names = ["scene", "central run", "causal run", "metric"]
     labels = ("central", "causal")
-    if long_table.empty:
-        return _pair_frame([], index_names, labels)
-    _check_long(long_table)
     rows, runs = _runs_of(long_table, rule)
     out = []
     for causal in runs[runs["derivative"] == "causal"].itertuples():
@@ -317,9 +318,6 @@ def epochs_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
     longer run is better."""
     index_names = ["scene", "derivative", "shorter run", "longer run", "metric"]
     labels = ("shorter", "longer")
-    if long_table.empty:
-        return _pair_frame([], index_names, labels)
-    _check_long(long_table)
     rows, runs = _runs_of(long_table, rule)
     out = []
     for (scene, derivative), group in runs.groupby(["scene", "derivative"], sort=False):
