@@ -128,12 +128,16 @@ def test_longest_run_per_split_and_derivative_and_what_longer_training_bought(tm
     _write_run(tmp_path, "univ", "univ", 100, "central", values)
     _write_run(tmp_path, "univ_60ep", "univ", 60, "central", {k: v + 0.1 for k, v in values.items()})
     _write_run(tmp_path, "eth", "eth", 20, "central", values)  # one length only: no comparison
+    _write_run(tmp_path, "hotel", "hotel", 100, "central", values)
+    _write_run(tmp_path, "hotel_20ep", "hotel", 20, "central", values)
     _write_run(tmp_path, "zara1_causal_a", "zara1", 40, "causal", values)
     _write_run(tmp_path, "zara1_causal_b", "zara1", 40, "causal", values)  # tie: the first name is kept
     long_table = validation_table(tmp_path)
     kept = validation.longest_runs(long_table).drop_duplicates("run")
-    assert sorted(kept["run"]) == ["eth", "univ", "zara1_causal_a"]
+    assert sorted(kept["run"]) == ["eth", "hotel", "univ", "zara1_causal_a"]
     table = validation.epochs_comparison(long_table, "full_history")
+    assert list(table.index.get_level_values("scene").unique()) == ["hotel", "univ"]  # split order
+    table = table.xs("univ", level="scene", drop_level=False)
     assert len(table) == len(METRIC_KEYS)
     assert set(table.index.get_level_values("shorter run")) == {"univ_20ep (20 epochs)"}  # shortest, not 60
     assert set(table.index.get_level_values("longer run")) == {"univ (100 epochs)"}

@@ -319,23 +319,18 @@ def epochs_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
     index_names = ["scene", "derivative", "shorter run", "longer run", "metric"]
     labels = ("shorter", "longer")
     rows, runs = _runs_of(long_table, rule)
+    runs = runs.assign(rank=runs["scene"].map(_split_rank), causal=runs["derivative"] != "central")
     out = []
-    for (scene, derivative), group in runs.groupby(["scene", "derivative"], sort=False):
+    for (_, _, scene, derivative), group in runs.groupby(["rank", "causal", "scene", "derivative"]):  # split order
         if group["epochs"].nunique() < 2:
             continue
-        ordered = group.sort_values(["epochs", "run"], ascending=[False, True])
-        longer = ordered.iloc[0]
-        shorter = ordered[ordered["epochs"] == ordered["epochs"].min()].sort_values("run").iloc[0]
+        shorter = group.sort_values(["epochs", "run"]).iloc[0]
+        longer = group.sort_values(["epochs", "run"], ascending=[False, True]).iloc[0]  # as longest_runs
         keys = {"scene": scene, "derivative": derivative,
                 "shorter run": f"{shorter['run']} ({shorter['epochs']} epochs)",
                 "longer run": f"{longer['run']} ({longer['epochs']} epochs)"}
         out += _side_by_side(rows, shorter["run"], longer["run"], labels, keys)
-    frame = _pair_frame(out, index_names, labels)
-    if len(frame):
-        order = frame.index.to_frame(index=False)
-        keys = list(zip(order["scene"].map(_split_rank), order["derivative"] != "central"))
-        frame = frame.iloc[sorted(range(len(frame)), key=keys.__getitem__)]
-    return frame
+    return _pair_frame(out, index_names, labels)
 
 
 def released_comparison(long_table: pd.DataFrame, released_table: pd.DataFrame, rule: str) -> pd.DataFrame:
