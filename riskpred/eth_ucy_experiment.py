@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +42,7 @@ from riskpred.data.examples import ExampleBuilder, iterate_batches
 from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy, published_eth_ucy_table, require_eth_ucy_model
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
+from riskpred.provenance import invocation, source_commit
 from riskpred.train import TrainConfig, TrainResult, train, write_json
 
 HISTORY_RULES = {"full_history": 7, "original_rule": 1}  # name -> min_history (steps before the current one)
@@ -90,19 +90,6 @@ class EthUcyRunConfig:
         return TrainConfig.eth_ucy(epochs=self.epochs, learning_rate=self.learning_rate, seed=self.seed)
 
 
-def source_commit(root: Path | None = None) -> dict:
-    """The git commit of the code that runs (and whether its tree had uncommitted
-    changes), or None values outside a git checkout."""
-    root = root or paths.REPO_ROOT
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, check=True)
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": head.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
-
-
 def _epoch_batches(scenes, data_config: DataConfig, cfg: EthUcyRunConfig, builder: ExampleBuilder):
     info = distributed.current()
 
@@ -116,9 +103,11 @@ def _epoch_batches(scenes, data_config: DataConfig, cfg: EthUcyRunConfig, builde
 
 
 def train_split(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None = None,
-                progress: bool = True) -> tuple[TrainResult, dict]:
+                progress: bool = True, commit: dict | None = None) -> tuple[TrainResult, dict]:
     """Train on ``<root>/<scene>/train`` into ``out_dir/checkpoints`` (resumed
-    when present); returns the training result and a report of the data."""
+    when present; the epochs this call trains are recorded with ``commit`` and
+    the machine, ``provenance.invocation``); returns the training result and a
+    report of the data."""
     root = Path(root) if root else paths.shared_data() / "eth_ucy"
     data_config = cfg.data_config()
     scenes, report = load_eth_ucy(root, cfg.scene, "train", data_config)
@@ -127,7 +116,8 @@ def train_split(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None = N
     torch.manual_seed(cfg.seed)
     model = Trajectron(ModelConfig.eth_ucy())
     result = train(model, _epoch_batches(scenes, data_config, cfg, builder), cfg.train_config(),
-                   Path(out_dir) / "checkpoints", device=cfg.device, progress=progress)
+                   Path(out_dir) / "checkpoints", device=cfg.device, progress=progress,
+                   provenance=invocation(cfg.device, commit))
     return result, report
 
 
@@ -188,7 +178,7 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
         shutil.rmtree(out_dir)
     commit = source_commit()  # the code as it is when the run starts (its modules are loaded by now)
     start = time.perf_counter()
-    result, report = train_split(cfg, out_dir, root, progress)
+    result, report = train_split(cfg, out_dir, root, progress, commit)
     train_seconds = time.perf_counter() - start
     if not distributed.is_rank_zero():
         return {}
@@ -196,6 +186,8 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     training = {"epochs": len(result.epoch_losses),  # the history spans resumed epochs too
                 "train_examples_per_epoch": report["train_examples"],
                 "train_seconds_this_invocation": round(train_seconds, 1),
+                # which invocation (commit, threads, start time) trained which epochs
+                "training_segments": result.segments,
                 "epoch_losses": [h["PEDESTRIAN"] for h in result.epoch_losses]}
     return _evaluate_and_write(model, cfg, out_dir, root, progress, training, commit)
 

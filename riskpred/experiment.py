@@ -22,6 +22,7 @@ from riskpred.data.scenes import SceneArrays
 from riskpred.metrics import ade_best_of_n, ade_most_likely, fde_best_of_n, fde_most_likely, kde_nll
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
+from riskpred.provenance import invocation
 from riskpred.results import RESULT_COLUMNS, write_results
 from riskpred.risk import RiskHeatmap, load_heatmaps, save_heatmaps, weight_batch
 from riskpred.train import TrainConfig, TrainResult, latest_checkpoint, load_checkpoint, train, write_json
@@ -101,7 +102,7 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
     if distributed.is_rank_zero():
         write_json(out_dir / "experiment.json", cfg.to_dict())
     return train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
-                 device=cfg.device, progress=progress)
+                 device=cfg.device, progress=progress, provenance=invocation(cfg.device))
 
 
 def load_run(directory: Path | str, epoch: int = 0, device: str = "cpu") -> tuple[Trajectron, Path]:

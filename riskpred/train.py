@@ -8,13 +8,17 @@ Gradients are clipped by value (``clip_grad_value_``, 1.0).
 Layout of ``out_dir``::
 
     config.json                     {"model": ModelConfig, "train": TrainConfig}
-    train_log.json                  mean loss per epoch and node type
+    train_log.json                  mean loss per epoch and node type; the training segments
     checkpoints/epoch_0001.pt ...   one per epoch (see ``save_checkpoint``)
 
 A checkpoint holds ``epoch``, ``model`` (state dict, with the per-type
 annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
-``rng`` (python, numpy, torch CPU and CUDA states), ``history`` and the
-config. ``train(..., resume=True)`` continues from the newest checkpoint; on
+``rng`` (python, numpy, torch CPU and CUDA states), ``history``, the
+config and ``segments``: which invocation trained which epochs (first and
+last epoch, plus the caller's ``provenance``, e.g. the commit), so a run
+resumed across sessions says what ran where; a checkpoint written before
+segments were recorded counts its epochs as one segment with
+``recorded: False``. ``train(..., resume=True)`` continues from the newest checkpoint; on
 CPU the result equals an uninterrupted run when ``batches(epoch)`` yields the
 same batches (or draws its shuffling from the restored RNGs).
 
@@ -77,6 +81,7 @@ class TrainConfig:
 class TrainResult:
     epoch_losses: list[dict[str, float]] = field(default_factory=list)  # per epoch: node type -> mean loss
     last_checkpoint: Path | None = None
+    segments: list[dict] = field(default_factory=list)  # per invocation: first_epoch, last_epoch, provenance
 
 
 # ----------------------------------------------------------------- files
@@ -153,7 +158,7 @@ def make_optimizers(model: Trajectron, cfg: TrainConfig):
 
 
 def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, history, config: dict,
-                    rng_by_rank: list | None = None) -> None:
+                    rng_by_rank: list | None = None, segments: list[dict] | None = None) -> None:
     state = {
         "epoch": epoch,
         "model": model.state_dict(),
@@ -162,10 +167,18 @@ def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, his
         "rng": _rng_state(),
         "history": history,
         "config": config,
+        "segments": segments if segments is not None else [{"first_epoch": 1, "last_epoch": epoch}],
     }
     if rng_by_rank is not None:
         state["rng_by_rank"] = rng_by_rank
     _atomic_write_bytes(path, lambda f: torch.save(state, f))
+
+
+def checkpoint_segments(state: dict) -> list[dict]:
+    """The training segments of a loaded checkpoint (see the module docstring)."""
+    if "segments" in state:
+        return [dict(seg) for seg in state["segments"]]
+    return [{"first_epoch": 1, "last_epoch": int(state["epoch"]), "recorded": False}]
 
 
 def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
@@ -204,6 +217,7 @@ def train(
     device: str | torch.device = "cpu",
     resume: bool = True,
     progress: bool = True,
+    provenance: dict | None = None,
 ) -> TrainResult:
     """Train ``model`` for ``cfg.epochs`` epochs, checkpointing every epoch.
 
@@ -211,7 +225,8 @@ def train(
     or a re-iterable collection of batches (the same every epoch). Batches may
     mix node types; each uses its node type's optimizer and annealers.
     Under torchrun each rank passes its shares of the global batches (see
-    the module docstring)."""
+    the module docstring). ``provenance`` (JSON values) is stored with the
+    epochs this call trains, in every checkpoint's ``segments``."""
     out_dir = Path(out_dir)
     device = torch.device(device)
     dist_info = distributed.current()
@@ -221,6 +236,7 @@ def train(
     model.to(device)
     opts, scheds = make_optimizers(model, cfg)
     history: list[dict[str, float]] = []
+    segments: list[dict] = []
     start_epoch = 1
     ckpt = latest_checkpoint(out_dir) if resume else None
     if ckpt is not None:
@@ -233,6 +249,7 @@ def train(
             o.load_state_dict(state["optimizers"][k])
             scheds[k].load_state_dict(state["schedulers"][k])
         history = list(state["history"])
+        segments = checkpoint_segments(state)
         start_epoch = state["epoch"] + 1
         if dist_info is None:
             _set_rng_state(state["rng"])
@@ -279,10 +296,14 @@ def train(
         history.append({nt: sums[nt] / counts[nt] for nt in sums})
         last = checkpoint_path(out_dir, epoch)
         rng_by_rank = distributed.gather_objects(_rng_state()) if dist_info else None
+        this_call = {"first_epoch": start_epoch, "last_epoch": epoch, **(provenance or {})}
         if writer_rank:
-            save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank)
-            write_json(out_dir / "train_log.json", {"epoch_losses": history})
+            save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank,
+                            segments + [this_call])
+            write_json(out_dir / "train_log.json", {"epoch_losses": history, "segments": segments + [this_call]})
         distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
     if writer is not None:
         writer.close()
-    return TrainResult(epoch_losses=history, last_checkpoint=last)
+    if start_epoch <= cfg.epochs:
+        segments.append({"first_epoch": start_epoch, "last_epoch": cfg.epochs, **(provenance or {})})
+    return TrainResult(epoch_losses=history, last_checkpoint=last, segments=segments)

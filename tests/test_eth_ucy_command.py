@@ -50,6 +50,11 @@ def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys,
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["epochs"] == 2 and len(metrics["epoch_losses"]) == 2
     assert metrics["epoch_losses"][0] == pytest.approx(first["epoch_losses"][0])
+    segments = metrics["training_segments"]  # one per invocation, each with its commit and machine
+    assert [(s["first_epoch"], s["last_epoch"]) for s in segments] == [(1, 1), (2, 2)]
+    assert all(s["commit"] == metrics["commit"] and s["torch_threads"] == 1 and s["world_size"] == 1
+               and s["device"] == "cpu" for s in segments)
+    assert segments[0]["started_utc"] <= segments[1]["started_utc"]
     full, original = metrics["rules"]["full_history"], metrics["rules"]["original_rule"]
     assert full["min_history"] == 7 and original["min_history"] == 1
     assert original["agents"] > full["agents"] > 0  # the original rule admits agents with a short history

@@ -7,7 +7,7 @@ import torch
 from model_factory import make_batch
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
-from riskpred.train import TrainConfig, latest_checkpoint, load_checkpoint, train
+from riskpred.train import TrainConfig, checkpoint_path, latest_checkpoint, load_checkpoint, train
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -47,7 +47,8 @@ def test_checkpoint_layout_and_config(tmp_path):
     assert [p.name for p in sorted((tmp_path / "checkpoints").glob("*.pt"))] == ["epoch_0001.pt", "epoch_0002.pt"]
     assert res.last_checkpoint == latest_checkpoint(tmp_path)
     state = load_checkpoint(res.last_checkpoint)
-    assert set(state) == {"epoch", "model", "optimizers", "schedulers", "rng", "history", "config"}
+    assert set(state) == {"epoch", "model", "optimizers", "schedulers", "rng", "history", "config", "segments"}
+    assert state["segments"] == [{"first_epoch": 1, "last_epoch": 2}] == res.segments
     assert set(state["optimizers"]) == {"PEDESTRIAN", "VEHICLE"}
     assert set(state["rng"]) == {"python", "numpy", "torch", "cuda"}
     conf = json.loads((tmp_path / "config.json").read_text())
@@ -59,6 +60,7 @@ def test_checkpoint_layout_and_config(tmp_path):
     groups = state["optimizers"]["VEHICLE"]["param_groups"]
     assert abs(groups[1]["lr"] - 0.0008 * 0.9999**2) < 1e-12
     log = json.loads((tmp_path / "train_log.json").read_text())
+    assert log["segments"] == res.segments
     assert len(log["epoch_losses"]) == 2 and set(log["epoch_losses"][0]) == {"PEDESTRIAN", "VEHICLE"}
     # a different config in the same folder is refused
     with pytest.raises(ValueError, match="config differs"):
@@ -68,3 +70,31 @@ def test_checkpoint_layout_and_config(tmp_path):
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):
         load_checkpoint(tmp_path / "nope.pt")
+
+
+def test_segments_say_which_invocation_trained_which_epochs(tmp_path):
+    model, batches = _setup()
+    train(model, batches, TrainConfig(epochs=2, seed=0), tmp_path, progress=False, provenance={"commit": "a"})
+    model, _ = _setup()
+    res = train(model, batches, TrainConfig(epochs=4, seed=0), tmp_path, progress=False, provenance={"commit": "b"})
+    expected = [{"first_epoch": 1, "last_epoch": 2, "commit": "a"}, {"first_epoch": 3, "last_epoch": 4, "commit": "b"}]
+    assert res.segments == expected
+    assert load_checkpoint(checkpoint_path(tmp_path, 4))["segments"] == expected
+    assert load_checkpoint(checkpoint_path(tmp_path, 3))["segments"] == [expected[0], {**expected[1], "last_epoch": 3}]
+    # nothing left to train: the segments are those of the checkpoint, none added
+    model, _ = _setup()
+    assert train(model, batches, TrainConfig(epochs=4, seed=0), tmp_path, progress=False,
+                 provenance={"commit": "c"}).segments == expected
+
+
+def test_a_checkpoint_from_before_segments_counts_as_one_unrecorded_segment(tmp_path):
+    model, batches = _setup()
+    train(model, batches, TrainConfig(epochs=2, seed=0), tmp_path, progress=False)
+    path = checkpoint_path(tmp_path, 2)
+    state = load_checkpoint(path)
+    del state["segments"]  # as written before segments were recorded
+    torch.save(state, path)
+    model, _ = _setup()
+    res = train(model, batches, TrainConfig(epochs=3, seed=0), tmp_path, progress=False, provenance={"commit": "b"})
+    assert res.segments == [{"first_epoch": 1, "last_epoch": 2, "recorded": False},
+                            {"first_epoch": 3, "last_epoch": 3, "commit": "b"}]
