@@ -16,9 +16,9 @@ annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
 ``rng`` (python, numpy, torch CPU and CUDA states), ``history``, the
 config and ``segments``: which invocation trained which epochs (first and
 last epoch, plus the caller's ``provenance``, e.g. the commit), so a run
-resumed across sessions says what ran where; a checkpoint written before
-segments were recorded counts its epochs as one segment with
-``recorded: False``. ``train(..., resume=True)`` continues from the newest checkpoint; on
+resumed across sessions says what ran where; imported weights, and a
+checkpoint written before segments were recorded, count their epochs as one
+segment with ``recorded: False``. ``train(..., resume=True)`` continues from the newest checkpoint; on
 CPU the result equals an uninterrupted run when ``batches(epoch)`` yields the
 same batches (or draws its shuffling from the restored RNGs).
 
@@ -167,18 +167,22 @@ def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, his
         "rng": _rng_state(),
         "history": history,
         "config": config,
-        "segments": segments if segments is not None else [{"first_epoch": 1, "last_epoch": epoch}],
+        "segments": segments if segments is not None else _unrecorded(epoch),
     }
     if rng_by_rank is not None:
         state["rng_by_rank"] = rng_by_rank
     _atomic_write_bytes(path, lambda f: torch.save(state, f))
 
 
+def _unrecorded(epoch: int) -> list[dict]:
+    """Epochs 1..``epoch`` as one segment whose invocation is unknown (imported
+    weights, checkpoints written before segments were recorded)."""
+    return [{"first_epoch": 1, "last_epoch": int(epoch), "recorded": False}]
+
+
 def checkpoint_segments(state: dict) -> list[dict]:
     """The training segments of a loaded checkpoint (see the module docstring)."""
-    if "segments" in state:
-        return [dict(seg) for seg in state["segments"]]
-    return [{"first_epoch": 1, "last_epoch": int(state["epoch"]), "recorded": False}]
+    return [dict(seg) for seg in state["segments"]] if "segments" in state else _unrecorded(state["epoch"])
 
 
 def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
@@ -296,7 +300,7 @@ def train(
         history.append({nt: sums[nt] / counts[nt] for nt in sums})
         last = checkpoint_path(out_dir, epoch)
         rng_by_rank = distributed.gather_objects(_rng_state()) if dist_info else None
-        this_call = {"first_epoch": start_epoch, "last_epoch": epoch, **(provenance or {})}
+        this_call = {"first_epoch": start_epoch, "last_epoch": epoch, **(provenance or {})}  # epochs so far
         if writer_rank:
             save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank,
                             segments + [this_call])
@@ -305,5 +309,5 @@ def train(
     if writer is not None:
         writer.close()
     if start_epoch <= cfg.epochs:
-        segments.append({"first_epoch": start_epoch, "last_epoch": cfg.epochs, **(provenance or {})})
+        segments.append(this_call)
     return TrainResult(epoch_losses=history, last_checkpoint=last, segments=segments)

@@ -51,6 +51,8 @@ def test_eth_ucy_import_loads_like_our_checkpoints(weights_root, tmp_path):
     assert latest_checkpoint(tmp_path / "zara1").name == "epoch_0100.pt"
     state = load_checkpoint(result.checkpoint)
     assert state["epoch"] == 100 and set(state["config"]) == {"model", "train"}
+    # trained elsewhere: its 100 epochs are one segment with no invocation of ours behind it
+    assert state["segments"] == [{"first_epoch": 1, "last_epoch": 100, "recorded": False}]
     saved = json.loads((tmp_path / "zara1" / "config.json").read_text())
     assert saved["model"] == state["config"]["model"] and saved["released"]["epoch"] == 100
     model = load_trained(tmp_path / "zara1")
