@@ -18,9 +18,11 @@ config and ``segments``: which invocation trained which epochs (first and
 last epoch, plus the caller's ``provenance``, e.g. the commit), so a run
 resumed across sessions says what ran where; imported weights, and a
 checkpoint written before segments were recorded, count their epochs as one
-segment with ``recorded: False``. ``train(..., resume=True)`` continues from the newest checkpoint; on
-CPU the result equals an uninterrupted run when ``batches(epoch)`` yields the
-same batches (or draws its shuffling from the restored RNGs).
+segment with ``recorded: False``.
+
+``train(..., resume=True)`` continues from the newest checkpoint; on CPU the
+result equals an uninterrupted run when ``batches(epoch)`` yields the same
+batches (or draws its shuffling from the restored RNGs).
 
 Under ``torchrun`` (a process group of more than one rank is initialised),
 ``batches`` yields this rank's share of every global batch
