@@ -102,6 +102,14 @@ def _epoch_batches(scenes, data_config: DataConfig, cfg: EthUcyRunConfig, builde
     return batches
 
 
+def training_data(cfg: EthUcyRunConfig) -> dict:
+    """What the batches of ``cfg`` are drawn from, beyond the model and
+    training configs: stored in the checkpoints, so a run copied into another
+    out_dir cannot be resumed on another split, derivative or batching."""
+    return {"dataset": "eth_ucy", "scene": cfg.scene, "derivative": cfg.derivative,
+            "batch_size": cfg.batch_size, "augment": cfg.augment}
+
+
 def train_split(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None = None,
                 progress: bool = True, commit: dict | None = None) -> tuple[TrainResult, dict]:
     """Train on ``<root>/<scene>/train`` into ``out_dir/checkpoints`` (resumed
@@ -117,7 +125,7 @@ def train_split(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None = N
     model = Trajectron(ModelConfig.eth_ucy())
     result = train(model, _epoch_batches(scenes, data_config, cfg, builder), cfg.train_config(),
                    Path(out_dir) / "checkpoints", device=cfg.device, progress=progress,
-                   provenance=invocation(cfg.device, commit))
+                   provenance=invocation(cfg.device, commit), data=training_data(cfg))
     return result, report
 
 

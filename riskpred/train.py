@@ -18,7 +18,9 @@ config and ``segments``: which invocation trained which epochs (first and
 last epoch, plus the caller's ``provenance``, e.g. the commit), so a run
 resumed across sessions says what ran where; imported weights, and a
 checkpoint written before segments were recorded, count their epochs as one
-segment with ``recorded: False``.
+segment with ``recorded: False``. When the caller says what the batches are
+drawn from (``data``, e.g. the ETH/UCY split and derivative), the checkpoint
+holds that too, and a resume on other data is refused.
 
 ``train(..., resume=True)`` continues from the newest checkpoint; on CPU the
 result equals an uninterrupted run when ``batches(epoch)`` yields the same
@@ -160,7 +162,8 @@ def make_optimizers(model: Trajectron, cfg: TrainConfig):
 
 
 def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, history, config: dict,
-                    rng_by_rank: list | None = None, segments: list[dict] | None = None) -> None:
+                    rng_by_rank: list | None = None, segments: list[dict] | None = None,
+                    data: dict | None = None) -> None:
     state = {
         "epoch": epoch,
         "model": model.state_dict(),
@@ -173,6 +176,8 @@ def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, his
     }
     if rng_by_rank is not None:
         state["rng_by_rank"] = rng_by_rank
+    if data is not None:
+        state["data"] = data
     _atomic_write_bytes(path, lambda f: torch.save(state, f))
 
 
@@ -185,6 +190,20 @@ def _unrecorded(epoch: int) -> list[dict]:
 def checkpoint_segments(state: dict) -> list[dict]:
     """The training segments of a loaded checkpoint (see the module docstring)."""
     return [dict(seg) for seg in state["segments"]] if "segments" in state else _unrecorded(state["epoch"])
+
+
+def _check_data(path: Path, state: dict, data: dict | None) -> None:
+    """Refuse to resume a run on other data than its checkpoint was trained on."""
+    saved = state.get("data")
+    if data is None or saved == data:
+        return
+    if saved is None:
+        warnings.warn(f"{path}: the checkpoint does not record which data it was trained on (written before "
+                      f"'data' was recorded); resuming it on {data}")
+        return
+    differing = sorted(k for k in set(saved) | set(data) if saved.get(k) != data.get(k))
+    raise ValueError(f"{path}: trained on {saved}, but this run trains on {data} (field(s) {differing} "
+                     f"differ); use another out_dir")
 
 
 def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
@@ -224,6 +243,7 @@ def train(
     resume: bool = True,
     progress: bool = True,
     provenance: dict | None = None,
+    data: dict | None = None,
 ) -> TrainResult:
     """Train ``model`` for ``cfg.epochs`` epochs, checkpointing every epoch.
 
@@ -232,7 +252,10 @@ def train(
     mix node types; each uses its node type's optimizer and annealers.
     Under torchrun each rank passes its shares of the global batches (see
     the module docstring). ``provenance`` (JSON values) is stored with the
-    epochs this call trains, in every checkpoint's ``segments``."""
+    epochs this call trains, in every checkpoint's ``segments``. ``data``
+    (JSON values) names what the batches are drawn from (e.g. the ETH/UCY
+    split), which the configs do not: it is stored in every checkpoint, and
+    resuming from a checkpoint that recorded other ``data`` is an error."""
     out_dir = Path(out_dir)
     device = torch.device(device)
     dist_info = distributed.current()
@@ -250,6 +273,7 @@ def train(
         if _without_epochs(state["config"]) != _without_epochs(config):
             raise ValueError(f"{ckpt}: saved config differs from the requested one (other than epochs); "
                              f"use another out_dir")
+        _check_data(ckpt, state, data)
         model.load_state_dict(state["model"])
         for k, o in opts.items():
             o.load_state_dict(state["optimizers"][k])
@@ -305,7 +329,7 @@ def train(
         this_call = {"first_epoch": start_epoch, "last_epoch": epoch, **(provenance or {})}  # epochs so far
         if writer_rank:
             save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank,
-                            segments + [this_call])
+                            segments + [this_call], data)
             write_json(out_dir / "train_log.json", {"epoch_losses": history, "segments": segments + [this_call]})
         distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
     if writer is not None:

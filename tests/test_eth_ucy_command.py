@@ -15,9 +15,10 @@ import torch
 
 from riskpred import cli
 from riskpred.eth_ucy_experiment import (HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig, evaluate_split,
-                                         published_row, validation_table)
+                                         published_row, training_data, validation_table)
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
+from riskpred.train import load_checkpoint
 
 
 def _cut(src, dst, frames: int) -> None:
@@ -55,6 +56,12 @@ def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys,
     assert all(s["commit"] == metrics["commit"] and s["torch_threads"] == 1 and s["world_size"] == 1
                and s["device"] == "cpu" for s in segments)
     assert segments[0]["started_utc"] <= segments[1]["started_utc"]
+    state = load_checkpoint(out / "checkpoints" / "checkpoints" / "epoch_0002.pt")
+    assert state["data"] == training_data(EthUcyRunConfig(scene="zara1")) and state["data"]["scene"] == "zara1"
+    # the folder was trained with the central derivative: continuing it with the causal one is refused
+    assert cli.main(base + ["--epochs", "3", "--derivative", "causal"]) == 2
+    assert "'derivative'] differ" in capsys.readouterr().err
+    assert json.loads((out / "metrics.json").read_text()) == metrics  # the refused call wrote nothing
     full, original = metrics["rules"]["full_history"], metrics["rules"]["original_rule"]
     assert full["min_history"] == 7 and original["min_history"] == 1
     assert original["agents"] > full["agents"] > 0  # the original rule admits agents with a short history

@@ -98,3 +98,29 @@ def test_a_checkpoint_from_before_segments_counts_as_one_unrecorded_segment(tmp_
     res = train(model, batches, TrainConfig(epochs=3, seed=0), tmp_path, progress=False, provenance={"commit": "b"})
     assert res.segments == [{"first_epoch": 1, "last_epoch": 2, "recorded": False},
                             {"first_epoch": 3, "last_epoch": 3, "commit": "b"}]
+
+
+def test_a_resume_on_other_data_is_refused_and_one_on_the_same_data_continues(tmp_path):
+    zara1 = {"dataset": "eth_ucy", "scene": "zara1", "derivative": "central"}
+    model, batches = _setup()
+    train(model, batches, TrainConfig(epochs=1, seed=0), tmp_path, progress=False, data=zara1)
+    assert load_checkpoint(checkpoint_path(tmp_path, 1))["data"] == zara1
+    model, _ = _setup()
+    with pytest.raises(ValueError, match=r"epoch_0001\.pt: trained on .*zara1.*\['scene'\] differ"):
+        train(model, batches, TrainConfig(epochs=2, seed=0), tmp_path, progress=False,
+              data={**zara1, "scene": "hotel"})
+    assert latest_checkpoint(tmp_path) == checkpoint_path(tmp_path, 1)  # the refused call trained nothing
+    res = train(model, batches, TrainConfig(epochs=2, seed=0), tmp_path, progress=False, data=zara1)
+    assert [s["first_epoch"] for s in res.segments] == [1, 2]
+    assert load_checkpoint(res.last_checkpoint)["data"] == zara1
+
+
+def test_a_checkpoint_without_recorded_data_resumes_with_a_warning(tmp_path):
+    model, batches = _setup()
+    train(model, batches, TrainConfig(epochs=1, seed=0), tmp_path, progress=False)  # no data, as older runs
+    assert "data" not in load_checkpoint(checkpoint_path(tmp_path, 1))
+    model, _ = _setup()
+    with pytest.warns(UserWarning, match="does not record which data"):
+        res = train(model, batches, TrainConfig(epochs=2, seed=0), tmp_path, progress=False,
+                    data={"scene": "eth"})
+    assert load_checkpoint(res.last_checkpoint)["data"] == {"scene": "eth"}
