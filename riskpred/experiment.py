@@ -86,6 +86,16 @@ def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentCon
     return epoch_batches
 
 
+def training_data(cfg: ExperimentConfig, data_config: DataConfig) -> dict:
+    """What the weighted batches of ``cfg`` depend on beyond the model and
+    training configs (the scheme, batching, augmentation, the frequency
+    multiplier, the stride, the node types and the data config): stored in the
+    checkpoints, so a run folder is not resumed under another scheme."""
+    return {"scheme": cfg.scheme, "batch_size": cfg.batch_size, "augment": cfg.augment,
+            "frequency_multiplier": cfg.frequency_multiplier, "train_stride": cfg.train_stride,
+            "node_types": list(cfg.node_types), "data_config": data_config.to_dict()}
+
+
 def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap], cfg: ExperimentConfig,
                  out_dir: Path, data_config: DataConfig | None = None, progress: bool = True) -> TrainResult:
     """Train Trajectron++ with the loss weights of ``cfg.scheme``; checkpoints
@@ -98,11 +108,12 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
     builders = {nt: ExampleBuilder(train_scenes, nt, data_config) for nt in cfg.node_types}
     train_cfg = TrainConfig.int_ee_me(epochs=cfg.epochs, seed=cfg.seed)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if distributed.is_rank_zero():
+    result = train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
+                   device=cfg.device, progress=progress, provenance=invocation(cfg.device),
+                   data=training_data(cfg, data_config))
+    if distributed.is_rank_zero():  # after train: a refused resume leaves the folder's record as it was
         write_json(out_dir / "experiment.json", cfg.to_dict())
-    return train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
-                 device=cfg.device, progress=progress, provenance=invocation(cfg.device))
+    return result
 
 
 def load_run(directory: Path | str, epoch: int = 0, device: str = "cpu") -> tuple[Trajectron, Path]:

@@ -11,6 +11,7 @@ from nuscenes_fixture import FixtureAgent, FixtureScene, straight, write_nuscene
 from riskpred import cli
 from riskpred.experiment import ExperimentConfig
 from riskpred.results import RESULT_COLUMNS
+from riskpred.train import load_checkpoint
 
 T = 14
 VERSION = "v0.1-trainfix"
@@ -60,6 +61,14 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
     assert cli.main(args) == 0
     again = json.loads((out / "metrics.json").read_text())
     assert again["epoch_losses"] == metrics["epoch_losses"]
+    state = load_checkpoint(out / "checkpoints" / "checkpoints" / "epoch_0001.pt")
+    assert state["data"]["scheme"] == "location_risk" and state["data"]["node_types"] == ["VEHICLE", "PEDESTRIAN"]
+    # the folder was trained with location-risk weights: continuing it under another scheme is refused
+    recorded = (out / "checkpoints" / "experiment.json").read_text()
+    assert cli.main([a if a != "location_risk" else "baseline" for a in args]) == 2
+    assert "['scheme'] differ" in capsys.readouterr().err
+    assert (out / "checkpoints" / "experiment.json").read_text() == recorded  # its record is left as it was
+    assert json.loads((out / "metrics.json").read_text()) == again
 
 
 def test_train_rejects_bad_epochs(capsys):
