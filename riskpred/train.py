@@ -253,9 +253,10 @@ def train(
     Under torchrun each rank passes its shares of the global batches (see
     the module docstring). ``provenance`` (JSON values) is stored with the
     epochs this call trains, in every checkpoint's ``segments``. ``data``
-    (JSON values) names what the batches are drawn from (e.g. the ETH/UCY
-    split), which the configs do not: it is stored in every checkpoint, and
-    resuming from a checkpoint that recorded other ``data`` is an error."""
+    (plain picklable values, compared with ``==``) names what the batches
+    are drawn from (e.g. the ETH/UCY split), which the configs do not: it is
+    stored in every checkpoint, and resuming from a checkpoint that recorded
+    other ``data`` is an error."""
     out_dir = Path(out_dir)
     device = torch.device(device)
     dist_info = distributed.current()
