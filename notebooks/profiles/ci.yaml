@@ -1,8 +1,9 @@
 description: >-
   What CI checks with nbval: every notebook and code path of the quick
-  profile on the sample city, with one training epoch, fewer KDE samples and
-  two baseline seeds so that CI (which executes each notebook twice: papermill,
-  then nbval) stays within its time.
+  profile on the sample city, with one training epoch on every 12th timestep's
+  examples, fewer KDE samples and two baseline seeds so that CI (which executes
+  each notebook twice: papermill, then nbval) stays within its 30 minutes. The
+  numbers it prints are checks of the code, not results.
 baseline_seeds: [0, 1]
 parameters:
   dataroot: null
@@ -11,7 +12,7 @@ parameters:
   device: cpu
   epochs: 1
   frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
-  train_stride: 3               # train on every 3rd timestep's examples
+  train_stride: 12              # train on every 12th timestep's examples (the quick profile: 3)
   eval_stride: 4                # evaluate the test examples of every 4th timestep
   batch_size: 256
   kde_samples: 50
