@@ -10,6 +10,9 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.riskpred-installed
 SAMPLE  := cache/sample_city
 NBVAL   := build/nbval
+# make test: notebooks papermill runs at once, then pytest-xdist workers (the notebooks
+# run in one, the unit tests in the others)
+TEST_WORKERS ?= 2
 
 .PHONY: venv sample notebooks book test clean
 
@@ -31,8 +34,8 @@ book: notebooks
 	$(BIN)/jupyter-book build book/ -W --keep-going
 
 test: sample
-	$(BIN)/riskpred book --profile ci --out $(NBVAL)
-	$(BIN)/pytest --nbval
+	$(BIN)/riskpred book --profile ci --out $(NBVAL) --jobs $(TEST_WORKERS)
+	$(BIN)/pytest --nbval -n $(TEST_WORKERS) --dist loadgroup
 
 clean:
 	rm -rf book/_build book/notebooks $(NBVAL)

@@ -11,7 +11,8 @@ override them for one notebook.
 A run is skipped when the source notebook, its resolved parameters and the
 riskpred package sources are unchanged since its last successful execution
 (recorded in ``<out>/.runner_state.json``), so a re-run after a failure
-restarts at the failing notebook.
+restarts at the failing notebook. ``--jobs N`` runs up to N notebooks at
+once, each as soon as the notebooks it reads have finished.
 """
 from __future__ import annotations
 
@@ -38,12 +39,15 @@ class NotebookRun:
     copy, and parameters fixed by the book plan (e.g. the weight scheme).
     ``shared_parameters=False``: the profile's ``parameters`` are not passed,
     only its ``notebooks.<stem>`` entry and ``fixed`` (for a notebook whose
-    parameter names mean something else there, e.g. ``results_dir``)."""
+    parameter names mean something else there, e.g. ``results_dir``). ``after``: the
+    outputs of runs that must have finished first (what it reads; a parallel
+    execution starts it only then)."""
 
     source: str
     output: str
     fixed: dict[str, Any] = field(default_factory=dict)
     shared_parameters: bool = True
+    after: tuple[str, ...] = ()
 
 
 SCHEMES = ("baseline", "location_risk", "non_stationary", "location_risk+non_stationary")
@@ -72,20 +76,38 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     other schemes with the first seed), the results, the released models,
     and last the ETH/UCY baseline validation, which reads committed result
     files and so takes none of the profile's shared parameters (its
-    ``results_dir`` is not the profile's experiment folder)."""
+    ``results_dir`` is not the profile's experiment folder).
+
+    Dependencies: the data analysis goes first (it fills the scene cache that
+    every later notebook reads), the results read every experiment run, the
+    released models the first baseline run."""
     first = profile.baseline_seeds[0]
-    runs = [NotebookRun("01_data_analysis.ipynb", "01_data_analysis.ipynb"),
-            NotebookRun("02_risk_heatmap.ipynb", "02_risk_heatmap.ipynb")]
+    analysis = "01_data_analysis.ipynb"
+    runs = [NotebookRun(analysis, analysis),
+            NotebookRun("02_risk_heatmap.ipynb", "02_risk_heatmap.ipynb", after=(analysis,))]
     for seed in profile.baseline_seeds:
         runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_baseline_seed{seed}.ipynb",
-                                {"scheme": "baseline", "seed": seed}))
+                                {"scheme": "baseline", "seed": seed}, after=(analysis,)))
     for scheme in SCHEMES[1:]:
         runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_{scheme.replace('+', '_plus_')}.ipynb",
-                                {"scheme": scheme, "seed": first}))
-    runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb"))
-    runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb"))
+                                {"scheme": scheme, "seed": first}, after=(analysis,)))
+    experiments = tuple(run.output for run in runs[2:])
+    runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb", after=experiments))
+    runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb",
+                            after=(f"03_experiment_baseline_seed{first}.ipynb",)))
     runs.append(NotebookRun("06_baseline_validation.ipynb", "06_baseline_validation.ipynb", shared_parameters=False))
     return tuple(runs)
+
+
+def check_plan_order(plan: tuple[NotebookRun, ...]) -> None:
+    """Every ``after`` names a run earlier in the plan, so the plan's order is
+    itself a valid sequential execution."""
+    seen: set[str] = set()
+    for run in plan:
+        missing = [name for name in run.after if name not in seen]
+        if missing:
+            raise ValueError(f"book plan: {run.output} runs after {missing}, which are not earlier in the plan")
+        seen.add(run.output)
 
 
 def available_profiles(profile_dir: Path = PROFILE_DIR) -> list[str]:
@@ -155,6 +177,48 @@ class NotebookFailed(RuntimeError):
     """A notebook of the plan raised; names the notebook and the failing cell."""
 
 
+@dataclass(frozen=True)
+class _Pending:
+    """One run of the plan, resolved: what to execute, where, and its state key."""
+
+    label: str
+    run: NotebookRun
+    source: Path
+    target: Path
+    parameters: dict[str, Any]
+    key: str
+
+
+def _execute_one(item: _Pending, out_dir: Path, progress: bool) -> float:
+    """Execute one notebook into ``<output>.running.ipynb``, then rename it into
+    place; on a failing cell keep it as ``<output>.failed.ipynb`` and raise
+    NotebookFailed. Returns the seconds it took."""
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    started = time.perf_counter()
+    partial = item.target.with_name(item.target.stem + ".running.ipynb")
+    try:
+        papermill.execute_notebook(
+            str(item.source), str(partial), parameters=item.parameters, cwd=str(out_dir),
+            kernel_name="python3", progress_bar=progress,
+        )
+    except BaseException as error:
+        if not isinstance(error, PapermillExecutionError):
+            partial.unlink(missing_ok=True)
+            raise
+        failed = item.target.with_name(item.target.stem + ".failed.ipynb")
+        if partial.exists():
+            partial.replace(failed)
+        first_line = (error.source or "").strip().splitlines()[:1]
+        raise NotebookFailed(
+            f"{item.run.source} failed in the cell with execution count {error.exec_count} ({first_line[0] if first_line else ''!s}): "
+            f"{error.ename}: {error.evalue}; executed copy kept at {failed}"
+        ) from None
+    partial.replace(item.target)
+    return time.perf_counter() - started
+
+
 def execute_book(
     profile: Profile,
     out_dir: Path = DEFAULT_OUT,
@@ -163,20 +227,25 @@ def execute_book(
     force: bool = False,
     extra_parameters: dict[str, Any] | None = None,
     log=print,
+    jobs: int = 1,
 ) -> list[tuple[str, str, float]]:
-    """Run every notebook of ``plan`` in order; stop at the first failure.
+    """Run every notebook of ``plan``; stop at the first failure.
 
-    Returns (output name, "ran" | "skipped", seconds) per notebook.
+    ``jobs`` > 1 executes up to that many notebooks at once (each in its own
+    kernel), a run starting once the runs it is ``after`` have finished; a
+    failure lets the running ones finish and starts no other. Returns
+    (output name, "ran" | "skipped", seconds) per notebook, in plan order.
     """
-    import papermill
-    from papermill.exceptions import PapermillExecutionError
-
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
     plan = book_plan(profile) if plan is None else plan
+    check_plan_order(plan)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     state = {} if force else _read_state(out_dir)
     package_digest = _package_digest()
-    summary = []
+    results: dict[str, tuple[str, str, float]] = {}
+    pending: list[_Pending] = []
     for index, run in enumerate(plan, start=1):
         source = notebook_dir / run.source
         if not source.is_file():
@@ -190,37 +259,71 @@ def execute_book(
         label = f"[{index}/{len(plan)}] {run.output}"
         if state.get(run.output) == key and target.is_file():
             log(f"{label}: unchanged since its last successful run, skipped")
-            summary.append((run.output, "skipped", 0.0))
+            results[run.output] = (run.output, "skipped", 0.0)
             continue
-        log(f"{label}: executing {run.source} with {json.dumps(parameters, sort_keys=True)}")
-        started = time.perf_counter()
-        partial = target.with_name(target.stem + ".running.ipynb")
-        try:
-            papermill.execute_notebook(
-                str(source), str(partial), parameters=parameters, cwd=str(out_dir),
-                kernel_name="python3", progress_bar=True,
-            )
-        except BaseException as error:
-            if not isinstance(error, PapermillExecutionError):
-                partial.unlink(missing_ok=True)
-                raise
-            state.pop(run.output, None)
+        pending.append(_Pending(label, run, source, target, parameters, key))
+
+    def start(item: _Pending) -> None:
+        log(f"{item.label}: executing {item.run.source} with {json.dumps(item.parameters, sort_keys=True)}")
+
+    def finish(item: _Pending, outcome) -> None:
+        """Record a run's outcome in the state file (main thread only)."""
+        if isinstance(outcome, BaseException):
+            state.pop(item.run.output, None)
             _write_state(out_dir, state)
-            failed = target.with_name(target.stem + ".failed.ipynb")
-            if partial.exists():
-                partial.replace(failed)
-            first_line = (error.source or "").strip().splitlines()[:1]
-            raise NotebookFailed(
-                f"{run.source} failed in the cell with execution count {error.exec_count} ({first_line[0] if first_line else ''!s}): "
-                f"{error.ename}: {error.evalue}; executed copy kept at {failed}"
-            ) from None
-        partial.replace(target)
-        elapsed = time.perf_counter() - started
-        state[run.output] = key
+            return
+        state[item.run.output] = item.key
         _write_state(out_dir, state)
-        summary.append((run.output, "ran", elapsed))
-        log(f"{label}: done in {elapsed:.1f} s")
-    return summary
+        results[item.run.output] = (item.run.output, "ran", outcome)
+        log(f"{item.label}: done in {outcome:.1f} s")
+
+    if jobs == 1:
+        for item in pending:
+            start(item)
+            try:
+                elapsed = _execute_one(item, out_dir, progress=True)
+            except NotebookFailed as failure:
+                finish(item, failure)
+                raise
+            finish(item, elapsed)
+    else:
+        _execute_parallel(pending, out_dir, jobs, start, finish)
+    return [results[run.output] for run in plan if run.output in results]
+
+
+def _execute_parallel(pending: list[_Pending], out_dir: Path, jobs: int, start, finish) -> None:
+    """Up to ``jobs`` notebooks at once, each once its ``after`` runs are done
+    (skipped runs count as done). Progress bars are off: they would interleave."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    waiting = list(pending)
+    unfinished = {item.run.output for item in pending}
+    running: dict = {}
+    failure: BaseException | None = None
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        while True:
+            if failure is None:
+                for item in list(waiting):
+                    if len(running) >= jobs:
+                        break
+                    if not unfinished.intersection(item.run.after):
+                        waiting.remove(item)
+                        start(item)
+                        running[pool.submit(_execute_one, item, out_dir, False)] = item
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                item = running.pop(future)
+                error = future.exception()
+                if error is not None:
+                    finish(item, error)
+                    failure = failure or error
+                else:
+                    finish(item, future.result())
+                    unfinished.discard(item.run.output)
+    if failure is not None:
+        raise failure
 
 
 def resolve_out_dir(out: str | None) -> Path:

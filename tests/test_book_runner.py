@@ -99,3 +99,71 @@ def test_book_plan_ends_with_the_baseline_validation():
     assert book.declared_parameters(book.NOTEBOOK_DIR / validation.source) == {"results_dir", "released_dir"}
     toc = (book.REPO_ROOT / "_toc.yml").read_text()
     assert toc.index("notebooks/05_released_models") < toc.index("notebooks/06_baseline_validation")
+
+
+def _stamp_notebook(path: Path, name: str, reads: tuple[str, ...] = (), fails: bool = False) -> None:
+    """A notebook that checks the stamp files of the runs it reads exist, then writes its own."""
+    body = "from pathlib import Path\n"
+    body += "".join(f"assert Path({r!r}).is_file(), 'ran before {r}'\n" for r in reads)
+    body += "import time; time.sleep(0.5)\n"
+    body += "raise RuntimeError('broken on purpose')\n" if fails else f"Path({name!r}).write_text('done')\n"
+    _notebook(path, body)
+
+
+def test_parallel_execution_honours_after_and_matches_the_plan_order(tmp_path: Path):
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    _stamp_notebook(src / "first.ipynb", "first.stamp")
+    _stamp_notebook(src / "left.ipynb", "left.stamp", reads=("first.stamp",))
+    _stamp_notebook(src / "right.ipynb", "right.stamp", reads=("first.stamp",))
+    _stamp_notebook(src / "last.ipynb", "last.stamp", reads=("left.stamp", "right.stamp"))
+    plan = (book.NotebookRun("first.ipynb", "first.ipynb"),
+            book.NotebookRun("left.ipynb", "left.ipynb", after=("first.ipynb",)),
+            book.NotebookRun("right.ipynb", "right.ipynb", after=("first.ipynb",)),
+            book.NotebookRun("last.ipynb", "last.ipynb", after=("left.ipynb", "right.ipynb")))
+    started = []
+    summary = book.execute_book(book.Profile("t", "", {}, {}), out_dir=out, plan=plan, notebook_dir=src,
+                                log=lambda line: started.append(line.split("] ")[1].split(":")[0])
+                                if "executing" in line else None, jobs=3)
+    assert [s[:2] for s in summary] == [(run.output, "ran") for run in plan]
+    assert started[0] == "first.ipynb" and started[-1] == "last.ipynb"
+    assert all((out / f"{n}.stamp").is_file() for n in ("first", "left", "right", "last"))
+    again = book.execute_book(book.Profile("t", "", {}, {}), out_dir=out, plan=plan, notebook_dir=src,
+                              log=lambda *_: None, jobs=3)
+    assert [s[1] for s in again] == ["skipped"] * 4
+
+
+def test_parallel_failure_starts_nothing_that_needs_it(tmp_path: Path):
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    _stamp_notebook(src / "bad.ipynb", "bad.stamp", fails=True)
+    _stamp_notebook(src / "beside.ipynb", "beside.stamp")
+    _stamp_notebook(src / "after.ipynb", "after.stamp", reads=("bad.stamp",))
+    plan = (book.NotebookRun("bad.ipynb", "bad.ipynb"), book.NotebookRun("beside.ipynb", "beside.ipynb"),
+            book.NotebookRun("after.ipynb", "after.ipynb", after=("bad.ipynb",)))
+    with pytest.raises(book.NotebookFailed, match=r"bad\.ipynb failed .*broken on purpose"):
+        book.execute_book(book.Profile("t", "", {}, {}), out_dir=out, plan=plan, notebook_dir=src,
+                          log=lambda *_: None, jobs=2)
+    assert (out / "bad.failed.ipynb").exists() and not (out / "after.ipynb").exists()
+    assert (out / "beside.ipynb").exists(), "a run already going when the failure came finishes"
+    assert set(json.loads((out / book.STATE_FILE).read_text())) == {"beside.ipynb"}
+
+
+def test_a_plan_whose_dependency_comes_later_is_refused(tiny_book):
+    src, out, plan = tiny_book
+    backwards = (book.NotebookRun("a.ipynb", "a.ipynb", after=("b_fixed.ipynb",)), plan[1])
+    with pytest.raises(ValueError, match=r"a\.ipynb runs after \['b_fixed\.ipynb'\], which are not earlier"):
+        book.execute_book(book.Profile("t", "", {}, {}), out_dir=out, plan=backwards, notebook_dir=src,
+                          log=lambda *_: None, jobs=2)
+    with pytest.raises(ValueError, match="jobs must be at least 1"):
+        book.execute_book(book.Profile("t", "", {}, {}), out_dir=out, plan=plan, notebook_dir=src, jobs=0)
+
+
+def test_the_book_plan_puts_each_notebook_after_what_it_reads():
+    plan = book.book_plan(book.load_profile("ci"))
+    book.check_plan_order(plan)
+    after = {run.output: run.after for run in plan}
+    experiments = {run.output for run in plan if run.source == "03_experiment.ipynb"}
+    assert set(after["04_results.ipynb"]) == experiments
+    assert after["05_released_models.ipynb"] == ("03_experiment_baseline_seed0.ipynb",)
+    assert all(after[name] == ("01_data_analysis.ipynb",) for name in experiments)

@@ -1,26 +1,28 @@
 description: >-
   What CI checks with nbval: every notebook and code path of the quick
   profile on the sample city, with one training epoch on every 12th timestep's
-  examples, fewer KDE samples and two baseline seeds so that CI (which executes
-  each notebook twice: papermill, then nbval) stays within its 30 minutes. The
-  numbers it prints are checks of the code, not results.
+  examples, fewer KDE samples and two baseline seeds so that CI stays within
+  its 30 minutes. CI executes each notebook twice (papermill with two
+  notebooks at once, then nbval beside the unit tests), so each kernel gets
+  one torch thread. The numbers it prints are checks of the code, not results.
 baseline_seeds: [0, 1]
 parameters:
   dataroot: null
   version: v1.0-sumo
   city_seed: 0
   device: cpu
+  torch_threads: 1              # two processes share CI's two cores (see the description)
   epochs: 1
   frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
   train_stride: 12              # train on every 12th timestep's examples (the quick profile: 3)
   eval_stride: 4                # evaluate the test examples of every 4th timestep
   batch_size: 256
-  kde_samples: 50
+  kde_samples: 20              # best-of-20 uses these too (the quick profile: 100)
   results_dir: cache/experiments/ci
   bootstrap_resamples: 500
 notebooks:                              # per-notebook overrides
   05_released_models:
     eval_stride: 4
-    kde_samples: 50
+    kde_samples: 20
     bootstrap_resamples: 300
-    eth_ucy_scenes: [eth, hotel, zara1, zara2]
+    eth_ucy_scenes: [eth, hotel]    # zara1's released weights are also checked agent by agent in tests/

@@ -17,6 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--version", dest="data_version", default=None, help="the dataset version folder, e.g. v1.0-mini")
     parser.add_argument("--out", default=None, help="folder for the executed notebooks (default book/notebooks)")
     parser.add_argument("--force", action="store_true", help="re-execute notebooks even if unchanged")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="notebooks executed at once, each once those it reads have finished (default 1)")
     parser.set_defaults(func=run)
 
 
@@ -29,10 +31,14 @@ def run(args: argparse.Namespace) -> int:
         extra["version"] = args.data_version
     out_dir = book.resolve_out_dir(args.out)
     try:
-        summary = book.execute_book(profile, out_dir=out_dir, force=args.force, extra_parameters=extra)
+        summary = book.execute_book(profile, out_dir=out_dir, force=args.force, extra_parameters=extra,
+                                    jobs=args.jobs)
     except book.NotebookFailed as failure:
         print(f"riskpred book: {failure}")
         return 1
+    except ValueError as error:
+        print(f"riskpred book: {error}")
+        return 2
     ran = sum(1 for _, status, _ in summary if status == "ran")
     print(f"riskpred book: profile {profile.name}: {ran} executed, {len(summary) - ran} unchanged, into {out_dir}")
     return 0
