@@ -54,8 +54,11 @@ class EthUcyEvalConfig:
     kde_samples: int = 0  # > 0: KDE NLL from that many samples (the original: 2000)
     seed: int = 0
     device: str = "cpu"
+    batch_stride: int = 1  # > 1: only batches 0, k, 2k, ... of the full pass, with the same agents and samples
 
     def __post_init__(self) -> None:
+        if self.batch_stride < 1:
+            raise ValueError(f"EthUcyEvalConfig.batch_stride: expected >= 1, got {self.batch_stride}")
         if self.mode not in ETH_UCY_MODES:
             raise ValueError(f"EthUcyEvalConfig.mode: expected one of {ETH_UCY_MODES}, got {self.mode!r}")
         if self.kde_samples and self.kde_samples < 3:
@@ -125,7 +128,11 @@ def evaluate_eth_ucy(model: Trajectron, scene: str, cfg: Optional[EthUcyEvalConf
                               min_history=cfg.min_history, min_future=cfg.min_future, builder=builder)
     n_samples = max(cfg.best_of, cfg.kde_samples)
     frames = []
-    for batch in tqdm(batches, desc=f"evaluate {scene}", disable=not progress, leave=False):
+    for number, batch in enumerate(tqdm(batches, desc=f"evaluate {scene}", disable=not progress, leave=False)):
+        if number % cfg.batch_stride:  # an audit of the full pass: skip the batch, keep the random stream
+            if n_samples:
+                torch.randint(0, 2**31 - 1, (1,), generator=generator)
+            continue
         batch = batch.to(cfg.device)
         truth, fut_len = batch.fut, batch.fut_len.long()
         ml = model.predict(batch, cfg.horizon, 1, cfg.mode)[0]  # [B, T, 2]

@@ -62,7 +62,7 @@ class EthUcyRunConfig:
     augment: bool = True
     derivative: str = "central"  # central (as published) | causal (backward differences, the later fix)
     best_of: int = 20
-    kde_samples: int = 2000
+    kde_samples: int = 2000  # best_of and kde_samples both 0: an evaluation of the most-likely errors only
     eval_batch_size: int = 256
     # True: one evaluation pass over the loosest rule's agents, each rule's table
     # its subset by history length (an agent's input does not depend on the rule,
@@ -79,9 +79,10 @@ class EthUcyRunConfig:
             raise ValueError(f"EthUcyRunConfig.derivative: expected one of {DERIVATIVE_MODES}, got {self.derivative!r}")
         if self.epochs < 1 or self.batch_size < 1 or self.eval_batch_size < 1:
             raise ValueError("EthUcyRunConfig: epochs, batch_size and eval_batch_size must be >= 1")
-        if self.best_of < 1 or self.kde_samples < 3:
-            raise ValueError(f"EthUcyRunConfig: best_of must be >= 1 and kde_samples >= 3, got "
-                             f"{self.best_of} and {self.kde_samples}")
+        most_likely_only = self.best_of == 0 and self.kde_samples == 0
+        if not most_likely_only and (self.best_of < 1 or self.kde_samples < 3):
+            raise ValueError(f"EthUcyRunConfig: best_of must be >= 1 and kde_samples >= 3 (or both 0: "
+                             f"most-likely errors only), got {self.best_of} and {self.kde_samples}")
 
     def data_config(self) -> DataConfig:
         return eth_ucy_config(derivative=self.derivative)
@@ -151,12 +152,17 @@ def evaluate_split(model: Trajectron, cfg: EthUcyRunConfig, root: Path | str | N
 
 
 def rule_metrics(table: pd.DataFrame, seconds: float, min_history: int) -> dict:
-    """Means of one per-agent table under the names of ``METRIC_KEYS``."""
-    kde = table["kde_nll"].dropna()
+    """Means of one per-agent table under the names of ``METRIC_KEYS`` (NaN
+    for the sampled ones of a most-likely-only evaluation)."""
+    def mean(column: str) -> float:
+        return float(table[column].mean()) if column in table else float("nan")
+
+    kde = table["kde_nll"].dropna() if "kde_nll" in table else pd.Series(dtype=float)
     return {"agents": int(len(table)), "kde_agents": int(len(kde)), "min_history": min_history,
-            "ml_ade": float(table["ade"].mean()), "ml_fde": float(table["fde"].mean()),
-            "best_of_20_ade": float(table["ade_best"].mean()), "best_of_20_fde": float(table["fde_best"].mean()),
-            "kde_nll": float(kde.mean()), "most_likely_mode": "full_dist_mode", "seconds": round(seconds, 2)}
+            "ml_ade": mean("ade"), "ml_fde": mean("fde"),
+            "best_of_20_ade": mean("ade_best"), "best_of_20_fde": mean("fde_best"),
+            "kde_nll": float(kde.mean()) if len(kde) else float("nan"),
+            "most_likely_mode": "full_dist_mode", "seconds": round(seconds, 2)}
 
 
 def published_row(scene: str, readme: Path | str | None = None) -> Optional[dict]:

@@ -143,6 +143,29 @@ def test_eth_ucy_evaluates_the_released_weights(shared_data, small_root, tmp_pat
     assert 0 < metrics["best_of_20_fde"] < metrics["ml_fde"] < 2.0  # a trained model on its own held-out scene
 
 
+def test_most_likely_only_evaluation_gives_the_full_evaluations_most_likely_errors(shared_data, small_root,
+                                                                                   tmp_path, one_thread):
+    """--best-of 0 --kde-samples 0: the per-agent most-likely table of the full
+    evaluation, with no sampled columns, and NaN for the sampled metrics."""
+    weights = shared_data / "trajectron_weights" / "eth_ucy"
+    assert cli.main(["import-weights", "--weights", str(weights / "zara1_attention_radius_3-100.npz"),
+                     "--config", str(weights / "zara1_attention_radius_3.config.json"),
+                     "--out", str(tmp_path / "released")]) == 0
+    common = ["eth-ucy", "--scene", "zara1", "--eth-ucy-root", str(small_root), "--checkpoint", str(tmp_path / "released")]
+    assert cli.main(common + ["--kde-samples", "20", "--out", str(tmp_path / "full")]) == 0
+    assert cli.main(common + ["--best-of", "0", "--kde-samples", "0", "--out", str(tmp_path / "ml")]) == 0
+    for rule in HISTORY_RULES:
+        full = pd.read_csv(tmp_path / "full" / f"per_agent_{rule}.csv")
+        ml = pd.read_csv(tmp_path / "ml" / f"per_agent_{rule}.csv")
+        assert not {"ade_best", "fde_best", "kde_nll"} & set(ml.columns)
+        pd.testing.assert_frame_equal(ml, full[ml.columns])
+    metrics = json.loads((tmp_path / "ml" / "metrics.json").read_text())
+    assert metrics["ml_fde"] == json.loads((tmp_path / "full" / "metrics.json").read_text())["ml_fde"]
+    assert all(np.isnan(metrics[k]) for k in ("best_of_20_ade", "best_of_20_fde", "kde_nll"))
+    with pytest.raises(ValueError, match="or both 0"):
+        EthUcyRunConfig(scene="eth", best_of=0)
+
+
 def test_eth_ucy_checkpoint_must_be_an_eth_ucy_model(tmp_path, capsys):
     assert cli.main(["eth-ucy", "--scene", "eth", "--checkpoint", str(tmp_path / "none"),
                      "--out", str(tmp_path / "o")]) == 2

@@ -1,17 +1,22 @@
 """The committed ETH/UCY results are reproducible from their committed
-checkpoints: re-evaluating a run's last checkpoint gives the most-likely
-ADE/FDE its metrics.json records (deterministic; the sampled metrics are
-not re-drawn here, they take minutes). A committed checkpoint of a run not
-yet at its epochs (``results/eth_ucy_in_progress``) is one the protocol's
-command resumes."""
+checkpoints. Each run keeps its per-agent most-likely table
+(``per_agent_full_history.csv``), whose means are the ADE/FDE that
+``metrics.json`` records; re-evaluating the checkpoint on every
+``AUDIT_STRIDE``-th batch of the evaluation pass gives those agents' errors
+again (deterministic; the whole pass, univ's 24k agents, takes minutes on CI's
+CPU, and the sampled metrics more). A committed checkpoint of a run not yet at
+its epochs (``results/eth_ucy_in_progress``) is one the protocol's command
+resumes."""
 from __future__ import annotations
 
 import json
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from riskpred import paths
-from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy
+from riskpred.eth_ucy_eval import EthUcyEvalConfig, evaluate_eth_ucy, key_columns
 from riskpred.data.config import eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS
 from riskpred.eth_ucy_experiment import HISTORY_RULES, PRIMARY_RULE, EthUcyRunConfig, training_data
@@ -21,6 +26,8 @@ from riskpred.train import checkpoint_segments, load_checkpoint, resolved_config
 
 RESULTS = paths.REPO_ROOT / "results" / "eth_ucy"
 RUNS = sorted(p.parent.parent for p in RESULTS.glob("*/checkpoints/epoch_*.pt"))
+TABLE = f"per_agent_{PRIMARY_RULE}.csv"
+AUDIT_STRIDE = 10  # batches 0, 10, 20, ... of the evaluation pass
 
 
 def test_some_committed_run_has_its_checkpoint():
@@ -28,18 +35,35 @@ def test_some_committed_run_has_its_checkpoint():
 
 
 @pytest.mark.parametrize("run", RUNS, ids=[r.name for r in RUNS])
-def test_committed_checkpoint_reproduces_the_committed_most_likely_errors(run, shared_data, one_thread):
+def test_committed_per_agent_table_gives_the_recorded_most_likely_errors(run):
+    recorded = json.loads((run / "metrics.json").read_text())["rules"][PRIMARY_RULE]
+    table = pd.read_csv(run / TABLE, dtype={"node": str})
+    assert len(table) == recorded["agents"] and not table.duplicated(key_columns(table)).any()
+    assert (table["history_steps"] >= HISTORY_RULES[PRIMARY_RULE]).all()
+    assert float(table["ade"].mean()) == pytest.approx(recorded["ml_ade"], abs=1e-5)
+    assert float(table["fde"].mean()) == pytest.approx(recorded["ml_fde"], abs=1e-5)
+
+
+@pytest.mark.parametrize("run", RUNS, ids=[r.name for r in RUNS])
+def test_committed_checkpoint_reproduces_its_per_agent_errors(run, shared_data, one_thread):
     metrics = json.loads((run / "metrics.json").read_text())
     config = json.loads((run / "config.json").read_text())
     model, path = load_run(run)
     assert path.name == f"epoch_{metrics['epochs']:04d}.pt"  # the checkpoint the metrics were computed from
-    cfg = EthUcyEvalConfig(mode="full_dist_mode", min_history=HISTORY_RULES[PRIMARY_RULE])
-    table = evaluate_eth_ucy(model.eval(), metrics["scene"], cfg, shared_data / "eth_ucy",
+    # the pass that wrote the table: one over the loosest rule's agents, each rule its subset
+    loosest = min(HISTORY_RULES.values())
+    cfg = EthUcyEvalConfig(mode="full_dist_mode", min_history=loosest, batch_stride=AUDIT_STRIDE)
+    audit = evaluate_eth_ucy(model.eval(), metrics["scene"], cfg, shared_data / "eth_ucy",
                              eth_ucy_config(derivative=config["run"]["derivative"]), progress=False)
-    recorded = metrics["rules"][PRIMARY_RULE]
-    assert len(table) == recorded["agents"]
-    assert float(table["ade"].mean()) == pytest.approx(recorded["ml_ade"], abs=1e-5)
-    assert float(table["fde"].mean()) == pytest.approx(recorded["ml_fde"], abs=1e-5)
+    audit = audit[audit["history_steps"] >= HISTORY_RULES[PRIMARY_RULE]]
+    table = pd.read_csv(run / TABLE, dtype={"node": str})
+    keys = key_columns(table)
+    merged = audit.merge(table, on=keys, how="left", suffixes=("", "_committed"), validate="one_to_one")
+    assert len(merged) >= len(table) / (2 * AUDIT_STRIDE), "the audit covers about 1/AUDIT_STRIDE of the agents"
+    assert merged["ade_committed"].notna().all(), "every audited agent is in the committed table"
+    for column in ("ade", "fde", "history_steps"):
+        np.testing.assert_allclose(merged[column], merged[f"{column}_committed"], rtol=0, atol=1e-5,
+                                   err_msg=f"{run.name}: {column}")
 
 
 IN_PROGRESS = paths.REPO_ROOT / "results" / "eth_ucy_in_progress"

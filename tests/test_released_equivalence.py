@@ -5,6 +5,7 @@ sharper than the grid."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -72,6 +73,21 @@ def test_most_likely_z_is_another_mode(released):
     z = evaluate_eth_ucy(model, "eth", EthUcyEvalConfig(mode="most_likely_z"), progress=False)
     assert len(full) == len(z) == 364
     assert not np.allclose(full["fde"], z["fde"])
+
+
+def test_a_batch_stride_audit_gives_the_full_passs_rows_and_samples(released):
+    """batch_stride k evaluates batches 0, k, 2k, ... of the full pass: the same agents
+    with the same most-likely and sampled errors, because skipped batches still draw
+    their seed."""
+    model = load_trained(released["eth"])
+    cfg = EthUcyEvalConfig(batch_size=64, best_of=5, kde_samples=5)
+    full = evaluate_eth_ucy(model, "eth", cfg, progress=False)
+    audit = evaluate_eth_ucy(model, "eth", dataclasses.replace(cfg, batch_stride=3), progress=False)
+    assert 0 < len(audit) < len(full) / 2
+    expected = pd.concat([full.iloc[start:start + 64] for start in range(0, len(full), 3 * 64)], ignore_index=True)
+    pd.testing.assert_frame_equal(audit, expected)
+    with pytest.raises(ValueError, match="batch_stride: expected >= 1"):
+        EthUcyEvalConfig(batch_stride=0)
 
 
 def _grid_mode(g: GMM2D, res: float = 0.01) -> torch.Tensor:

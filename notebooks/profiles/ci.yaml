@@ -22,7 +22,7 @@ parameters:
   bootstrap_resamples: 500
 notebooks:                              # per-notebook overrides
   05_released_models:
-    eval_stride: 4
+    eval_stride: 8                  # four released nuScenes models, each on the test split
     kde_samples: 20
     bootstrap_resamples: 300
     eth_ucy_scenes: [eth, hotel]    # zara1's released weights are also checked agent by agent in tests/

@@ -33,8 +33,9 @@ def register(subparsers) -> None:
                         help="velocity/acceleration by central differences (as published) or causal "
                              "backward differences (the later fix)")
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
-    parser.add_argument("--kde-samples", type=int, default=2000, help="samples per agent for KDE NLL")
-    parser.add_argument("--best-of", type=int, default=20)
+    parser.add_argument("--kde-samples", type=int, default=2000,
+                        help="samples per agent for KDE NLL (0 with --best-of 0: most-likely errors only)")
+    parser.add_argument("--best-of", type=int, default=20, help="best-of-N ADE/FDE from the first N samples")
     parser.add_argument("--separate-evaluation", action="store_true",
                         help="evaluate each history rule in its own pass (as the runs committed before the "
                              "shared pass; same most-likely errors, other random draws, ~40%% more time)")
