@@ -30,13 +30,3 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(old)
-
-
-def pytest_collection_modifyitems(config, items):
-    """Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) every
-    notebook cell goes to one worker, in collection order: a notebook's cells
-    share a kernel, and 04/05 read the runs that the 03 notebooks before them
-    rewrite. The unit tests spread over the other workers meanwhile."""
-    for item in items:
-        if item.nodeid.split("::", 1)[0].endswith(".ipynb"):
-            item.add_marker(pytest.mark.xdist_group("notebooks"))

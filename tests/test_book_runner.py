@@ -167,3 +167,22 @@ def test_the_book_plan_puts_each_notebook_after_what_it_reads():
     assert set(after["04_results.ipynb"]) == experiments
     assert after["05_released_models.ipynb"] == ("03_experiment_baseline_seed0.ipynb",)
     assert all(after[name] == ("01_data_analysis.ipynb",) for name in experiments)
+
+
+def test_the_nbval_groups_keep_each_notebook_with_the_runs_it_reads():
+    """conftest.py (the repository's) hands the 03-05 chain to one xdist worker, in file-name order;
+    every dependency of the plan except the scene cache that 01 fills must lie inside it,
+    and sort before its reader."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("root_conftest", book.REPO_ROOT / "conftest.py")
+    root_conftest = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(root_conftest)
+    EXPERIMENT_CHAIN = root_conftest.EXPERIMENT_CHAIN
+    plan = book.book_plan(book.load_profile("ci"))
+    chain = sorted(run.output for run in plan if run.output.startswith(EXPERIMENT_CHAIN))
+    for run in plan:
+        reads = [name for name in run.after if name != "01_data_analysis.ipynb"]
+        if reads:
+            assert run.output in chain, run.output
+            assert all(name in chain and chain.index(name) < chain.index(run.output) for name in reads), run.output

@@ -102,5 +102,6 @@ def cached_scene_set(cache_root: str | Path, config: DataConfig, source: dict,
     folder = Path(cache_root) / cache_key(config, source)
     if not (folder / "report.json").is_file():
         scenes, report = build()
-        write_scene_set(folder, scenes, report, config, source)
+        if not (folder / "report.json").is_file():  # not written meanwhile by another process
+            write_scene_set(folder, scenes, report, config, source)
     return read_scene_set(folder)
