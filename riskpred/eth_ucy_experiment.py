@@ -157,12 +157,11 @@ def rule_metrics(table: pd.DataFrame, seconds: float, min_history: int) -> dict:
     def mean(column: str) -> float:
         return float(table[column].mean()) if column in table else float("nan")
 
-    kde = table["kde_nll"].dropna() if "kde_nll" in table else pd.Series(dtype=float)
-    return {"agents": int(len(table)), "kde_agents": int(len(kde)), "min_history": min_history,
+    kde_agents = int(table["kde_nll"].notna().sum()) if "kde_nll" in table else 0  # full futures only
+    return {"agents": int(len(table)), "kde_agents": kde_agents, "min_history": min_history,
             "ml_ade": mean("ade"), "ml_fde": mean("fde"),
             "best_of_20_ade": mean("ade_best"), "best_of_20_fde": mean("fde_best"),
-            "kde_nll": float(kde.mean()) if len(kde) else float("nan"),
-            "most_likely_mode": "full_dist_mode", "seconds": round(seconds, 2)}
+            "kde_nll": mean("kde_nll"), "most_likely_mode": "full_dist_mode", "seconds": round(seconds, 2)}
 
 
 def published_row(scene: str, readme: Path | str | None = None) -> Optional[dict]:
