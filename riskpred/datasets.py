@@ -87,24 +87,87 @@ def experiment_splits(dataroot: Path, version: str) -> tuple[str, str]:
     return "train", ("test" if "test" in splits else "val")
 
 
-def map_extents(dataroot: Path, locations: Sequence[str]) -> dict[str, tuple[float, float, float, float]]:
+EXTENT_CACHE_VERSION = 1  # bump when the extent computation below changes
+
+
+def map_extents(dataroot: Path, locations: Sequence[str],
+                cache_root: Path | None = None) -> dict[str, tuple[float, float, float, float]]:
     """(x_min, x_max, y_min, y_max) of each map's drivable area (global, m):
-    the extent of its 100 x 100 risk grid."""
+    the extent of its 100 x 100 risk grid.
+
+    Each extent is cached under ``cache_root`` (default ``<cache>/map_extents``),
+    keyed by the SHA-256 of the map expansion file's bytes: the devkit's map
+    API and its imports take seconds per process, the hash a fraction of that."""
+    root = Path(cache_root) if cache_root is not None else paths.cache_dir() / "map_extents"
+    extents = {}
+    for location in sorted(set(locations)):
+        map_file = Path(dataroot) / "maps" / "expansion" / f"{location}.json"
+        digest = _file_sha256(map_file) if map_file.is_file() else None
+        cached = root / f"{location}-{digest[:16]}.json" if digest else None
+        if cached is not None and cached.is_file():
+            extents[location] = _read_cached_extent(cached, digest)
+            continue
+        extents[location] = _drivable_extent(dataroot, location)
+        if cached is not None:
+            _write_cached_extent(cached, location, digest, extents[location])
+    return extents
+
+
+def _drivable_extent(dataroot: Path, location: str) -> tuple[float, float, float, float]:
     from shapely.ops import unary_union
 
     from riskpred.data.nuscenes import load_map
 
-    extents = {}
-    for location in sorted(set(locations)):
-        nusc_map = load_map(dataroot, location)
-        polygons = [nusc_map.extract_polygon(token)
-                    for record in nusc_map.drivable_area for token in record["polygon_tokens"]]
-        if not polygons:
-            raise ValueError(f"{dataroot}/maps/expansion/{location}.json: no drivable_area polygon; "
-                             "the risk grid spans the drivable area")
-        x_min, y_min, x_max, y_max = unary_union(polygons).bounds
-        extents[location] = (float(x_min), float(x_max), float(y_min), float(y_max))
-    return extents
+    nusc_map = load_map(dataroot, location)
+    polygons = [nusc_map.extract_polygon(token)
+                for record in nusc_map.drivable_area for token in record["polygon_tokens"]]
+    if not polygons:
+        raise ValueError(f"{dataroot}/maps/expansion/{location}.json: no drivable_area polygon; "
+                         "the risk grid spans the drivable area")
+    x_min, y_min, x_max, y_max = unary_union(polygons).bounds
+    return float(x_min), float(x_max), float(y_min), float(y_max)
+
+
+def _file_sha256(path: Path) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 22), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _read_cached_extent(path: Path, digest: str) -> tuple[float, float, float, float]:
+    try:
+        record = json.loads(path.read_text())
+        extent = tuple(float(v) for v in record["extent"])
+        ok = record["sha256"] == digest and record["version"] == EXTENT_CACHE_VERSION and len(extent) == 4
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path}: not a map-extent cache record ({error}); delete it to recompute") from None
+    if not ok:
+        raise ValueError(f"{path}: records another map file or cache version than its name says; "
+                         "delete it to recompute")
+    return extent  # type: ignore[return-value]
+
+
+def _write_cached_extent(path: Path, location: str, digest: str,
+                         extent: tuple[float, float, float, float]) -> None:
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record = {"location": location, "sha256": digest, "version": EXTENT_CACHE_VERSION,
+              "extent": list(extent), "units": "m, global frame: x_min, x_max, y_min, y_max"}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as handle:
+            json.dump(record, handle, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def location_heatmaps(scenes: Sequence[SceneArrays], extents: dict[str, tuple[float, float, float, float]],

@@ -125,14 +125,14 @@ def evaluate_eth_ucy(model: Trajectron, scene: str, cfg: Optional[EthUcyEvalConf
     generator = torch.Generator().manual_seed(cfg.seed + 104729)
     builder = ExampleBuilder(scenes, "PEDESTRIAN", data_config)
     batches = iterate_batches(scenes, "PEDESTRIAN", data_config, batch_size=cfg.batch_size,
-                              min_history=cfg.min_history, min_future=cfg.min_future, builder=builder)
+                              min_history=cfg.min_history, min_future=cfg.min_future, builder=builder,
+                              batch_stride=cfg.batch_stride)
     n_samples = max(cfg.best_of, cfg.kde_samples)
     frames = []
     for number, batch in enumerate(tqdm(batches, desc=f"evaluate {scene}", disable=not progress, leave=False)):
-        if number % cfg.batch_stride:  # an audit of the full pass: skip the batch, keep the random stream
-            if n_samples:
+        if number and n_samples:  # an audit of the full pass: the skipped batches' draws, so the
+            for _ in range(cfg.batch_stride - 1):  # kept ones get the seeds the whole pass gives them
                 torch.randint(0, 2**31 - 1, (1,), generator=generator)
-            continue
         batch = batch.to(cfg.device)
         truth, fut_len = batch.fut, batch.fut_len.long()
         ml = model.predict(batch, cfg.horizon, 1, cfg.mode)[0]  # [B, T, 2]

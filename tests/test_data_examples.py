@@ -215,3 +215,18 @@ def test_timestep_stride_keeps_every_kth_current_step():
     assert sorted(kept) == [(0, 2), (0, 4), (1, 4)]
     with pytest.raises(ValueError, match="timestep_stride"):
         next(iterate_batches([scene], "PEDESTRIAN", cfg, timestep_stride=0))
+
+
+def test_batch_stride_yields_every_kth_batch_of_the_whole_pass():
+    scene = make_scene([(0, line(0, 0, 1, 0)), (0, line(0, 3, 1, 0)), (2, line(3, 0, 0, 1, 10))], ["PEDESTRIAN"] * 3)
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    kwargs = dict(batch_size=2, shuffle=True, seed=5, augment=True)
+    whole = list(iterate_batches([scene], "PEDESTRIAN", cfg, **kwargs))
+    audit = list(iterate_batches([scene], "PEDESTRIAN", cfg, batch_stride=3, **kwargs))
+    assert len(whole) > 4 and len(audit) == len(whole[::3])
+    for a, b in zip(whole[::3], audit):
+        assert torch.equal(a.agent_index, b.agent_index) and torch.equal(a.timestep, b.timestep)
+        torch.testing.assert_close(a.hist_st, b.hist_st, rtol=0, atol=0)
+        torch.testing.assert_close(a.rotation_deg, b.rotation_deg, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="batch_stride"):
+        next(iterate_batches([scene], "PEDESTRIAN", cfg, batch_stride=0))

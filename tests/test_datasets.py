@@ -81,3 +81,40 @@ def test_fingerprint_changes_when_a_table_changes(tmp_path: Path):
     table.write_text("[{}]")
     os.utime(table, ns=(1, 2))
     assert datasets.dataroot_fingerprint(tmp_path, "v-x") != before
+
+
+def test_map_extents_are_cached_by_the_map_files_bytes(tmp_path: Path, monkeypatch):
+    from nuscenes_fixture import map_expansion
+
+    import riskpred.data.nuscenes as nuscenes_adapter
+
+    root, cache = tmp_path / "root", tmp_path / "extents"
+    (root / "maps" / "expansion").mkdir(parents=True)
+    map_file = root / "maps" / "expansion" / "tiny-town.json"
+    map_file.write_text(json.dumps(map_expansion()))
+    computed = datasets.map_extents(root, ["tiny-town", "tiny-town"], cache_root=cache)
+    assert computed == {"tiny-town": (20.5, 580.5, 190.5, 209.5)}
+    assert len(list(cache.glob("tiny-town-*.json"))) == 1 and not list(cache.glob(".*"))
+
+    def no_devkit(*_args, **_kwargs):
+        raise AssertionError("the cached extent should not load the map")
+
+    monkeypatch.setattr(nuscenes_adapter, "load_map", no_devkit)
+    assert datasets.map_extents(root, ["tiny-town"], cache_root=cache) == computed
+    # another map file under the same name: its own key, computed again
+    wider = map_expansion()
+    for node in wider["node"]:
+        node["x"] = node["x"] - 10.0
+    map_file.write_text(json.dumps(wider))
+    with pytest.raises(AssertionError, match="should not load"):
+        datasets.map_extents(root, ["tiny-town"], cache_root=cache)
+    monkeypatch.undo()
+    assert datasets.map_extents(root, ["tiny-town"], cache_root=cache) == {"tiny-town": (10.5, 570.5, 190.5, 209.5)}
+    assert len(list(cache.glob("tiny-town-*.json"))) == 2
+    # a damaged record names its file
+    record = sorted(cache.glob("tiny-town-*.json"), key=lambda p: p.stat().st_mtime_ns)[-1]
+    record.write_text("{")
+    with pytest.raises(ValueError, match=record.name):
+        datasets.map_extents(root, ["tiny-town"], cache_root=cache)
+    with pytest.raises(FileNotFoundError, match="nowhere.json"):
+        datasets.map_extents(root, ["nowhere"], cache_root=cache)

@@ -1,10 +1,12 @@
 """The committed ETH/UCY results are reproducible from their committed
 checkpoints. Each run keeps its per-agent most-likely table
 (``per_agent_full_history.csv``), whose means are the ADE/FDE that
-``metrics.json`` records; re-evaluating the checkpoint on every
-``AUDIT_STRIDE``-th batch of the evaluation pass gives those agents' errors
-again (deterministic; the whole pass, univ's 24k agents, takes minutes on CI's
-CPU, and the sampled metrics more). A committed checkpoint of a run not yet at
+``metrics.json`` records; re-evaluating the checkpoint on every k-th batch
+of the evaluation pass gives those agents' errors again (deterministic; k is
+``AUDIT_STRIDE``, or more for a run whose table holds more than
+``AUDIT_STRIDE * AUDIT_AGENTS`` agents, so each audit re-evaluates about
+``AUDIT_AGENTS``: the whole pass, univ's 24k agents, takes minutes on CI's CPU,
+and the sampled metrics more). A committed checkpoint of a run not yet at
 its epochs (``results/eth_ucy_in_progress``) is one the protocol's command
 resumes."""
 from __future__ import annotations
@@ -27,7 +29,12 @@ from riskpred.train import checkpoint_segments, load_checkpoint, resolved_config
 RESULTS = paths.REPO_ROOT / "results" / "eth_ucy"
 RUNS = sorted(p.parent.parent for p in RESULTS.glob("*/checkpoints/epoch_*.pt"))
 TABLE = f"per_agent_{PRIMARY_RULE}.csv"
-AUDIT_STRIDE = 10  # batches 0, 10, 20, ... of the evaluation pass
+AUDIT_STRIDE = 10  # at least: batches 0, 10, 20, ... of the evaluation pass
+AUDIT_AGENTS = 600  # about this many agents per audit where the table is larger
+
+
+def audit_stride(agents: int) -> int:
+    return max(AUDIT_STRIDE, agents // AUDIT_AGENTS)
 
 
 def test_some_committed_run_has_its_checkpoint():
@@ -51,15 +58,16 @@ def test_committed_checkpoint_reproduces_its_per_agent_errors(run, shared_data, 
     model, path = load_run(run)
     assert path.name == f"epoch_{metrics['epochs']:04d}.pt"  # the checkpoint the metrics were computed from
     # the pass that wrote the table: one over the loosest rule's agents, each rule its subset
+    table = pd.read_csv(run / TABLE, dtype={"node": str})
+    stride = audit_stride(len(table))
     loosest = min(HISTORY_RULES.values())
-    cfg = EthUcyEvalConfig(mode="full_dist_mode", min_history=loosest, batch_stride=AUDIT_STRIDE)
+    cfg = EthUcyEvalConfig(mode="full_dist_mode", min_history=loosest, batch_stride=stride)
     audit = evaluate_eth_ucy(model.eval(), metrics["scene"], cfg, shared_data / "eth_ucy",
                              eth_ucy_config(derivative=config["run"]["derivative"]), progress=False)
     audit = audit[audit["history_steps"] >= HISTORY_RULES[PRIMARY_RULE]]
-    table = pd.read_csv(run / TABLE, dtype={"node": str})
     keys = key_columns(table)
     merged = audit.merge(table, on=keys, how="left", suffixes=("", "_committed"), validate="one_to_one")
-    assert len(merged) >= len(table) / (2 * AUDIT_STRIDE), "the audit covers about 1/AUDIT_STRIDE of the agents"
+    assert len(merged) >= len(table) / (2 * stride), f"the audit covers about 1/{stride} of the agents"
     assert merged["ade_committed"].notna().all(), "every audited agent is in the committed table"
     for column in ("ade", "fde", "history_steps"):
         np.testing.assert_allclose(merged[column], merged[f"{column}_committed"], rtol=0, atol=1e-5,

@@ -267,16 +267,20 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
                     shuffle: bool = False, seed: int = 0, augment: bool = False,
                     frequency_multiplier: bool = False, min_history: Optional[int] = None,
                     min_future: Optional[int] = None, builder: Optional[ExampleBuilder] = None,
-                    prefetch: int = 0, timestep_stride: int = 1) -> Iterator[Batch]:
+                    prefetch: int = 0, timestep_stride: int = 1, batch_stride: int = 1) -> Iterator[Batch]:
     """Batches of ``node_type`` examples over ``scenes`` (one pass). ``augment``
     draws a rotation k * config.augment_step_deg per example; ``frequency_multiplier``
     repeats curvy vehicle tracks (Trajectron++ node_freq_mult_train). With
     ``prefetch`` > 0 a background thread builds up to that many batches ahead
     (torch releases the GIL, so assembly overlaps the training step).
     ``timestep_stride`` > 1 keeps only examples whose current timestep is a
-    multiple of it (a smaller, still diverse training set for quick runs)."""
+    multiple of it (a smaller, still diverse training set for quick runs).
+    ``batch_stride`` k > 1 yields only batches 0, k, 2k, ... of the pass, each
+    exactly as the whole pass builds it, without building the others (an audit)."""
     if timestep_stride < 1:
         raise ValueError(f"timestep_stride: expected >= 1, got {timestep_stride}")
+    if batch_stride < 1:
+        raise ValueError(f"batch_stride: expected >= 1, got {batch_stride}")
     builder = builder or ExampleBuilder(scenes, node_type, config)
     index = builder.index(min_history, min_future, frequency_multiplier)
     if timestep_stride > 1:
@@ -288,6 +292,7 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
     for start in range(0, len(order), batch_size):
         rows = order[start:start + batch_size]
         plan.append((rows, rng.integers(0, steps, rows.size) * config.augment_step_deg if augment else None))
+    plan = plan[::batch_stride]
     if prefetch <= 0:
         for rows, angles in plan:
             yield builder.build(index.take(rows), angles)
