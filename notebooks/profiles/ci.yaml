@@ -1,10 +1,11 @@
 description: >-
   What CI checks with nbval: every notebook and code path of the quick
-  profile on the sample city, with one training epoch on every 12th timestep's
-  examples, fewer KDE samples and two baseline seeds so that CI stays within
-  its 30 minutes. CI executes each notebook twice (papermill with two
-  notebooks at once, then nbval beside the unit tests), so each kernel gets
-  one torch thread. The numbers it prints are checks of the code, not results.
+  profile on the sample city, with one training epoch on every 24th
+  timestep's examples, the test examples of every 8th timestep, fewer KDE
+  samples and two baseline seeds so that CI stays within its 30 minutes. CI
+  executes each notebook twice (papermill with two notebooks at once, then
+  nbval beside the unit tests), so each kernel gets one torch thread. The
+  numbers it prints are checks of the code, not results.
 baseline_seeds: [0, 1]
 parameters:
   dataroot: null
@@ -14,8 +15,8 @@ parameters:
   torch_threads: 1              # two processes share CI's two cores (see the description)
   epochs: 1
   frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
-  train_stride: 12              # train on every 12th timestep's examples (the quick profile: 3)
-  eval_stride: 4                # evaluate the test examples of every 4th timestep
+  train_stride: 24              # train on every 24th timestep's examples (the quick profile: 3)
+  eval_stride: 8                # evaluate the test examples of every 8th timestep (the quick profile: 2)
   batch_size: 256
   kde_samples: 20              # best-of-20 uses these too (the quick profile: 100)
   results_dir: cache/experiments/ci
