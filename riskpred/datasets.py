@@ -153,21 +153,9 @@ def _read_cached_extent(path: Path, digest: str) -> tuple[float, float, float, f
 
 def _write_cached_extent(path: Path, location: str, digest: str,
                          extent: tuple[float, float, float, float]) -> None:
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
     record = {"location": location, "sha256": digest, "version": EXTENT_CACHE_VERSION,
               "extent": list(extent), "units": "m, global frame: x_min, x_max, y_min, y_max"}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(record, handle, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    paths.atomic_write(path, lambda handle: handle.write(json.dumps(record, indent=2).encode()))
 
 
 def location_heatmaps(scenes: Sequence[SceneArrays], extents: dict[str, tuple[float, float, float, float]],

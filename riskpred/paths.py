@@ -28,3 +28,23 @@ def cache_dir() -> Path:
     """Derived data (sample city, preprocessed scenes, trained models): env
     ``RISKPRED_CACHE``, default ``<repo>/cache``."""
     return resolve(os.environ.get("RISKPRED_CACHE", REPO_ROOT / "cache"))
+
+
+def atomic_write(path: str | os.PathLike, write) -> Path:
+    """Write ``path`` whole or not at all: ``write(handle)`` fills a binary temp
+    file in the same folder, which then replaces ``path`` by a rename (a failure
+    or interruption leaves no half-written file and removes the temp file)."""
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from riskpred.paths import atomic_write
+
 RESULT_COLUMNS = (
     "scheme", "seed", "node_type", "scene", "t", "agent", "map_name", "x", "y",
     "path_length", "max_hist_speed", "location_weight", "horizon_s",
@@ -54,21 +56,7 @@ def write_results(table: pd.DataFrame, path: str | Path) -> Path:
 
 def write_csv(table: pd.DataFrame, path: str | Path) -> Path:
     """Any table as csv, atomically (a temp file in the same folder, then a rename)."""
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        table.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, lambda handle: handle.write(table.to_csv(index=False).encode()))
 
 
 def collect_results(results_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -35,9 +35,7 @@ RNG state (``rng_by_rank``) and every rank resumes from the same checkpoint.
 from __future__ import annotations
 
 import json
-import os
 import random
-import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -52,6 +50,7 @@ from . import distributed
 from .data.batch import Batch
 from .model.config import ModelConfig
 from .model.trajectron import Trajectron
+from .paths import atomic_write
 
 Batches = Union[Callable[[int], Iterable[Batch]], Iterable[Batch]]
 
@@ -89,17 +88,7 @@ class TrainResult:
 
 
 # ----------------------------------------------------------------- files
-def _atomic_write_bytes(path: Path, write: Callable[[object], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+_atomic_write_bytes = atomic_write  # module-level name: tests/test_ddp.py records the writes through it
 
 
 def write_json(path: Path, obj) -> None:

@@ -8,12 +8,13 @@ Absent (agent, frame) cells of ``state``/``pos_raw`` are NaN.
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+
+from riskpred.paths import atomic_write
 
 SCHEMA_VERSION = 1
 
@@ -73,15 +74,7 @@ def save_scene(scene: SceneArrays, path: str | os.PathLike) -> None:
             arrays[f.name] = np.asarray(value)
     if arrays["agent_id"].dtype == object:
         arrays["agent_id"] = arrays["agent_id"].astype(str)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez_compressed(handle, **arrays)  # the binary map rasters shrink ~50x
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))  # map rasters shrink ~50x
 
 
 def load_scene(path: str | os.PathLike) -> SceneArrays:

@@ -14,8 +14,6 @@ riders of bicycles and motorcycles are VRUs), never from table positions.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -24,6 +22,7 @@ from typing import Mapping
 import numpy as np
 from tqdm import tqdm
 
+from riskpred.paths import atomic_write
 from riskpred.risk.grid import DEFAULT_BINS, Grid
 
 ROLE_OTHER = 0
@@ -220,15 +219,7 @@ def save_heatmaps(heatmaps: Mapping[str, RiskHeatmap], path: str | Path) -> Path
     for i, name in enumerate(names):
         arrays[f"counts_{i}"] = heatmaps[name].counts
         arrays[f"weights_{i}"] = heatmaps[name].weights
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda handle: np.savez(handle, **arrays))
 
 
 def load_heatmaps(path: str | Path) -> dict[str, RiskHeatmap]:
