@@ -186,3 +186,20 @@ def test_the_nbval_groups_keep_each_notebook_with_the_runs_it_reads():
         if reads:
             assert run.output in chain, run.output
             assert all(name in chain and chain.index(name) < chain.index(run.output) for name in reads), run.output
+
+
+def _ordinal(n: int) -> str:
+    return {1: "1st", 2: "2nd", 3: "3rd"}.get(n, f"{n}th")
+
+
+@pytest.mark.parametrize("name", ["quick", "ci"])
+def test_readme_profile_table_states_each_reduced_profiles_strides_and_epochs(name):
+    """The README's profile table is what a user reads: it must say the epochs and strides the yaml sets."""
+    row = next((line for line in (book.REPO_ROOT / "README.md").read_text().splitlines()
+                if line.startswith(f"| `{name}`")), None)
+    assert row is not None, f"README.md: no row for profile {name!r} in the profile table"
+    params = book.load_profile(name).parameters
+    epochs = params["epochs"]
+    assert f"{epochs} epoch{'s' if epochs != 1 else ''} on" in row, f"README.md `{name}` row: epochs {epochs}"
+    assert f"every {_ordinal(params['train_stride'])} timestep" in row, f"README.md `{name}` row: train_stride"
+    assert f"every {_ordinal(params['eval_stride'])} test timestep" in row, f"README.md `{name}` row: eval_stride"
