@@ -189,7 +189,9 @@ def test_the_nbval_groups_keep_each_notebook_with_the_runs_it_reads():
 
 
 def _ordinal(n: int) -> str:
-    return {1: "1st", 2: "2nd", 3: "3rd"}.get(n, f"{n}th")
+    """English ordinal as the README writes it: 1st, 2nd, 3rd, 4th, 11th-13th, 21st, ..."""
+    suffix = "th" if 11 <= n % 100 <= 13 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
 
 
 @pytest.mark.parametrize("name", ["quick", "ci"])
@@ -203,3 +205,8 @@ def test_readme_profile_table_states_each_reduced_profiles_strides_and_epochs(na
     assert f"{epochs} epoch{'s' if epochs != 1 else ''} on" in row, f"README.md `{name}` row: epochs {epochs}"
     assert f"every {_ordinal(params['train_stride'])} timestep" in row, f"README.md `{name}` row: train_stride"
     assert f"every {_ordinal(params['eval_stride'])} test timestep" in row, f"README.md `{name}` row: eval_stride"
+
+
+def test_ordinal_suffixes():
+    assert [_ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 24, 101, 111)] == \
+        ["1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "24th", "101st", "111th"]
