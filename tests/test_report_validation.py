@@ -213,3 +213,38 @@ def test_released_comparison_sets_the_released_weights_beside_published_and_our_
     assert pd.isna(eth["our run"]) and np.isnan(eth["ours"]) and eth["target released"] == "n/a"
     assert validation.released_comparison(ours, pd.DataFrame(), "full_history").empty
     assert validation.released_comparison(pd.DataFrame(), released_long, "full_history")["our run"].isna().all()
+
+
+def test_rerun_comparison_judges_each_derivative_by_the_issue_53_rerun_of_the_same_derivative(tmp_path):
+    values = {k: PUBLISHED[k] for k in METRIC_KEYS}
+    causal_ref = validation.RERUN_BEST_OF_20["causal"]["zara1"]
+    central_ref = validation.RERUN_BEST_OF_20["central"]["zara1"]
+    _write_run(tmp_path, "zara1", "zara1", 100, "central",
+               {**values, "best_of_20_ade": central_ref[0] * 1.04, "best_of_20_fde": central_ref[1] * 1.06})
+    _write_run(tmp_path, "zara1_causal_20ep", "zara1", 20, "causal", values)  # shorter: not judged
+    _write_run(tmp_path, "zara1_causal", "zara1", 100, "causal",
+               {**values, "best_of_20_ade": causal_ref[0] - 0.01, "best_of_20_fde": causal_ref[1] + 0.1})
+    _write_run(tmp_path, "eth_causal", "eth", 20, "causal", values)
+    table = validation.rerun_comparison(validation_table(tmp_path), "full_history")
+    assert list(table.index) == [("eth", "causal", "best-of-20 ADE"), ("eth", "causal", "best-of-20 FDE"),
+                                 ("zara1", "central", "best-of-20 ADE"), ("zara1", "central", "best-of-20 FDE"),
+                                 ("zara1", "causal", "best-of-20 ADE"), ("zara1", "causal", "best-of-20 FDE")]
+    zara1 = table.xs("zara1", level="scene")
+    assert list(zara1["target rerun"]) == ["✓", "✗", "✓", "✗"]  # 4 % over meets, 6 % over misses; better meets
+    assert zara1.loc[("causal", "best-of-20 ADE"), "ours - rerun"] == pytest.approx(-0.01)
+    assert zara1.loc[("causal", "best-of-20 FDE"), "rerun"] == causal_ref[1]
+    assert set(zara1.xs("causal", level="derivative")["run"]) == {"zara1_causal (100 epochs)"}
+    # under the original rule every value is 0.1 worse, so all of zara1's miss
+    original = validation.rerun_comparison(validation_table(tmp_path), "original_rule").xs("zara1", level="scene")
+    assert (original["target rerun"] == "✗").all()
+    line = validation.rerun_summary(table)
+    assert "causal: 3 of 4 cells over 2 split(s)" in line and "central: 1 of 2 cells over 1 split(s)" in line
+    assert validation.rerun_comparison(pd.DataFrame(), "full_history").empty
+    assert "No run" in validation.rerun_summary(validation.rerun_comparison(pd.DataFrame(), "full_history"))
+
+
+def test_rerun_reference_covers_every_split_and_derivative():
+    from riskpred.data.eth_ucy import SPLITS
+    for derivative in ("central", "causal"):
+        assert sorted(validation.RERUN_BEST_OF_20[derivative]) == sorted(SPLITS)
+        assert all(0 < ade < fde for ade, fde in validation.RERUN_BEST_OF_20[derivative].values())

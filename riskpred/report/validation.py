@@ -376,6 +376,63 @@ def released_comparison(long_table: pd.DataFrame, released_table: pd.DataFrame, 
     return pd.DataFrame(out).set_index(["scene", "metric"])[columns]
 
 
+# Best-of-20 ADE/FDE (m, 20 samples, 4.8 s) that an independent retraining of the authors' `eccv2020` code
+# reported for every split (Trajectron++ issue #53, 2021-11-17; the authors called them reasonable), with the
+# published central differences and with the later backward-difference fix (our `--derivative causal`).
+RERUN_URL = "https://github.com/StanfordASL/Trajectron-plus-plus/issues/53"
+RERUN_BEST_OF_20 = {
+    "central": {"eth": (0.43, 0.86), "hotel": (0.12, 0.19), "univ": (0.22, 0.43), "zara1": (0.17, 0.32),
+                "zara2": (0.12, 0.25)},
+    "causal": {"eth": (0.67, 1.18), "hotel": (0.18, 0.28), "univ": (0.30, 0.54), "zara1": (0.25, 0.41),
+               "zara2": (0.18, 0.32)},
+}
+RERUN_TOLERANCE = 0.05  # the validation target's: within 5 % of the reference or better
+
+
+def rerun_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
+    """Each split's longest run per derivative (``longest_runs``) beside the
+    issue-#53 retraining of the authors' code with the same derivative
+    (``RERUN_BEST_OF_20``): best-of-20 ADE/FDE under ``rule``, ours minus
+    the rerun's, and ✓ where ours is within 5 % of it or better. For the
+    causal variant this is the only reference: the published table was
+    computed with central differences."""
+    columns = ["run", "ours", "rerun", "ours - rerun", "target rerun"]
+    index_names = ["scene", "derivative", "metric"]
+    rows, _ = _runs_of(long_table, rule)
+    judged = longest_runs(rows)
+    out = []
+    for run in judged.drop_duplicates("run").itertuples():
+        reference = RERUN_BEST_OF_20.get(run.derivative, {}).get(run.scene)
+        if reference is None:
+            continue
+        mine = judged[judged["run"] == run.run].set_index("metric")["ours"]
+        for key, ref in zip(("best_of_20_ade", "best_of_20_fde"), reference):
+            if key in mine.index:
+                ours = float(mine[key])
+                out.append({"scene": run.scene, "derivative": run.derivative, "metric": METRIC_LABELS[key],
+                            "run": f"{run.run} ({int(run.epochs)} epochs)", "ours": ours, "rerun": ref,
+                            "ours - rerun": ours - ref, "target rerun": _mark(ours <= (1 + RERUN_TOLERANCE) * ref)})
+    if not out:
+        return pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=index_names))
+    frame = pd.DataFrame(out)
+    frame = frame.iloc[sorted(range(len(frame)), key=lambda i: (_split_rank(frame["scene"].iat[i]),
+                                                                frame["derivative"].iat[i] != "central", i))]
+    return frame.set_index(index_names)[columns]
+
+
+def rerun_summary(comparison: pd.DataFrame) -> str:
+    """How many cells of ``rerun_comparison`` meet the rerun's numbers, per derivative."""
+    if comparison.empty:
+        return "No run has a reference in the issue-#53 rerun."
+    parts = []
+    for derivative, group in comparison.groupby(level="derivative", sort=False):
+        met = int((group["target rerun"] == MET).sum())
+        splits = group.index.get_level_values("scene").nunique()
+        parts.append(f"{derivative}: {met} of {len(group)} cells over {splits} split(s)")
+    return ("Best-of-20 cells within 5 % of the issue-#53 rerun of the authors' code or better (each split by "
+            "its longest-trained run): " + "; ".join(parts) + ".")
+
+
 def plot_epoch_losses(runs: Sequence[EthUcyRun], columns: int = 3) -> Figure:
     """The training loss of every epoch (the Trajectron++ objective averaged
     over the epoch's batches, ``metrics.json`` ``epoch_losses``), one panel per
