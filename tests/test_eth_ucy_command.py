@@ -62,6 +62,16 @@ def test_eth_ucy_trains_resumes_and_writes_metrics(small_root, tmp_path, capsys,
     assert cli.main(base + ["--epochs", "3", "--derivative", "causal"]) == 2
     assert "'derivative'] differ" in capsys.readouterr().err
     assert json.loads((out / "metrics.json").read_text()) == metrics  # the refused call wrote nothing
+    # the same command on a folder trained to its epochs trains nothing and evaluates as the run did
+    # (how a run committed at its last epoch with its evaluation unfinished is continued)
+    assert cli.main(base + ["--epochs", "2"]) == 0
+    again = json.loads((out / "metrics.json").read_text())
+    assert again["training_segments"] == segments and again["epoch_losses"] == metrics["epoch_losses"]
+    for rule, values in metrics["rules"].items():  # all but the evaluation's wall-clock seconds
+        assert {k: v for k, v in again["rules"][rule].items() if k != "seconds"} == \
+            {k: v for k, v in values.items() if k != "seconds"}, rule
+    assert sorted(p.name for p in (out / "checkpoints" / "checkpoints").glob("epoch_*.pt")) == \
+        ["epoch_0001.pt", "epoch_0002.pt"]
     full, original = metrics["rules"]["full_history"], metrics["rules"]["original_rule"]
     assert full["min_history"] == 7 and original["min_history"] == 1
     assert original["agents"] > full["agents"] > 0  # the original rule admits agents with a short history

@@ -80,14 +80,15 @@ UNFINISHED = sorted(IN_PROGRESS.glob("*/checkpoints/epoch_*.pt"))
 
 @pytest.mark.parametrize("path", UNFINISHED, ids=[p.parent.parent.name for p in UNFINISHED])
 def test_an_unfinished_run_is_resumable_by_the_protocol_and_says_what_trained_it(path):
-    """A committed checkpoint of a run still short of its epochs (results/README.md): the documented
-    `riskpred eth-ucy --scene S --epochs 100` resume accepts it, and its segments cover every epoch."""
+    """A committed checkpoint of a run still short of its epochs, or trained to them with its evaluation
+    still to run (results/README.md): the documented `riskpred eth-ucy --scene S --epochs 100` resume
+    accepts it (at the last epoch it only evaluates), and its segments cover every epoch."""
     run = path.parent.parent.name
     scene, _, derivative = run.partition("_")
     assert scene in SPLITS and derivative in ("", "causal"), f"{run}: expected <scene> or <scene>_causal"
     cfg = EthUcyRunConfig(scene=scene, derivative=derivative or "central")
     state = load_checkpoint(path)
-    assert path.name == f"epoch_{state['epoch']:04d}.pt" and state["epoch"] < cfg.epochs
+    assert path.name == f"epoch_{state['epoch']:04d}.pt" and state["epoch"] <= cfg.epochs
     assert state["config"] == resolved_config(ModelConfig.eth_ucy(), cfg.train_config())  # epochs: 100 too
     assert state.get("data", training_data(cfg)) == training_data(cfg)  # older checkpoints lack it
     assert len(state["history"]) == state["epoch"]
