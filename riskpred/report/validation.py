@@ -378,8 +378,8 @@ def released_comparison(long_table: pd.DataFrame, released_table: pd.DataFrame, 
 
 # Best-of-20 ADE/FDE (m, 20 samples, 4.8 s) that an independent retraining of the authors' `eccv2020` code
 # reported for every split (Trajectron++ issue #53, 2021-11-17; the authors called them reasonable), with the
-# published central differences and with the later backward-difference fix (our `--derivative causal`).
-RERUN_URL = "https://github.com/StanfordASL/Trajectron-plus-plus/issues/53"
+# published central differences and with the later backward-difference fix (our `--derivative causal`):
+# https://github.com/StanfordASL/Trajectron-plus-plus/issues/53
 RERUN_BEST_OF_20 = {
     "central": {"eth": (0.43, 0.86), "hotel": (0.12, 0.19), "univ": (0.22, 0.43), "zara1": (0.17, 0.32),
                 "zara2": (0.12, 0.25)},
@@ -429,8 +429,8 @@ def rerun_summary(comparison: pd.DataFrame) -> str:
         met = int((group["target rerun"] == MET).sum())
         splits = group.index.get_level_values("scene").nunique()
         parts.append(f"{derivative}: {met} of {len(group)} cells over {splits} split(s)")
-    return ("Best-of-20 cells within 5 % of the issue-#53 rerun of the authors' code or better (each split by "
-            "its longest-trained run): " + "; ".join(parts) + ".")
+    return (f"Best-of-20 cells within {RERUN_TOLERANCE * 100:g} % of the issue-#53 rerun of the authors' code or "
+            "better (each split by its longest-trained run): " + "; ".join(parts) + ".")
 
 
 def plot_epoch_losses(runs: Sequence[EthUcyRun], columns: int = 3) -> Figure:
