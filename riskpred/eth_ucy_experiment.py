@@ -252,6 +252,10 @@ def _evaluate_and_write(model: Trajectron, cfg: EthUcyRunConfig, out_dir: Path, 
     return metrics
 
 
+ERROR_TOLERANCE = 0.05  # the validation target: ADE/FDE within 5 % of the reference, or better
+NLL_TOLERANCE = 0.15  # and KDE NLL within 0.15 nats of it, or better
+
+
 def validation_table(results_dir: Path | str) -> pd.DataFrame:
     """Ours beside published, one row per (scene, rule, metric), from the
     ``<results_dir>/<scene>[...]/metrics.json`` files of ``run_eth_ucy``."""
@@ -262,7 +266,7 @@ def validation_table(results_dir: Path | str) -> pd.DataFrame:
         for rule, values in metrics["rules"].items():
             for key in METRIC_KEYS:
                 ours, ref = values[key], published.get(key, np.nan)
-                within = ours <= ref + 0.15 if key == "kde_nll" else ours <= 1.05 * ref  # or better
+                within = ours <= ref + NLL_TOLERANCE if key == "kde_nll" else ours <= (1 + ERROR_TOLERANCE) * ref
                 rows.append({"run": path.parent.name, "scene": metrics["scene"], "epochs": metrics["epochs"],
                              "derivative": metrics["derivative"], "rule": rule, "metric": key, "ours": ours,
                              "published": ref, "within_target": bool(within) if not np.isnan(ref) else None,

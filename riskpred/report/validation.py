@@ -24,7 +24,7 @@ from matplotlib.ticker import MaxNLocator
 
 from riskpred import paths
 from riskpred.data.eth_ucy import SPLITS
-from riskpred.eth_ucy_experiment import HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
+from riskpred.eth_ucy_experiment import ERROR_TOLERANCE, HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
 
 METRIC_LABELS = {"ml_ade": "ML ADE", "ml_fde": "ML FDE", "best_of_20_ade": "best-of-20 ADE",
                  "best_of_20_fde": "best-of-20 FDE", "kde_nll": "KDE NLL"}  # the published table's names
@@ -386,7 +386,6 @@ RERUN_BEST_OF_20 = {
     "causal": {"eth": (0.67, 1.18), "hotel": (0.18, 0.28), "univ": (0.30, 0.54), "zara1": (0.25, 0.41),
                "zara2": (0.18, 0.32)},
 }
-RERUN_TOLERANCE = 0.05  # the validation target's: within 5 % of the reference or better
 
 
 def rerun_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
@@ -411,7 +410,7 @@ def rerun_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
                 ours = float(mine[key])
                 out.append({"scene": run.scene, "derivative": run.derivative, "metric": METRIC_LABELS[key],
                             "run": f"{run.run} ({int(run.epochs)} epochs)", "ours": ours, "rerun": ref,
-                            "ours - rerun": ours - ref, "target rerun": _mark(ours <= (1 + RERUN_TOLERANCE) * ref)})
+                            "ours - rerun": ours - ref, "target rerun": _mark(ours <= (1 + ERROR_TOLERANCE) * ref)})
     if not out:
         return pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=index_names))
     frame = pd.DataFrame(out)
@@ -429,7 +428,7 @@ def rerun_summary(comparison: pd.DataFrame) -> str:
         met = int((group["target rerun"] == MET).sum())
         splits = group.index.get_level_values("scene").nunique()
         parts.append(f"{derivative}: {met} of {len(group)} cells over {splits} split(s)")
-    return (f"Best-of-20 cells within {RERUN_TOLERANCE * 100:g} % of the issue-#53 rerun of the authors' code or "
+    return (f"Best-of-20 cells within {ERROR_TOLERANCE * 100:g} % of the issue-#53 rerun of the authors' code or "
             "better (each split by its longest-trained run): " + "; ".join(parts) + ".")
 
 
