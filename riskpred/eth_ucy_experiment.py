@@ -256,6 +256,14 @@ ERROR_TOLERANCE = 0.05  # the validation target: ADE/FDE within 5 % of the refer
 NLL_TOLERANCE = 0.15  # and KDE NLL within 0.15 nats of it, or better
 
 
+def meets_target(metric: str, ours: float, reference: float) -> bool:
+    """The validation target for one metric key of METRIC_KEYS: an error (m) within
+    ERROR_TOLERANCE of the reference or below it; the KDE NLL (nats) within NLL_TOLERANCE."""
+    if metric == "kde_nll":
+        return bool(ours <= reference + NLL_TOLERANCE)
+    return bool(ours <= (1 + ERROR_TOLERANCE) * reference)
+
+
 def validation_table(results_dir: Path | str) -> pd.DataFrame:
     """Ours beside published, one row per (scene, rule, metric), from the
     ``<results_dir>/<scene>[...]/metrics.json`` files of ``run_eth_ucy``."""
@@ -266,9 +274,9 @@ def validation_table(results_dir: Path | str) -> pd.DataFrame:
         for rule, values in metrics["rules"].items():
             for key in METRIC_KEYS:
                 ours, ref = values[key], published.get(key, np.nan)
-                within = ours <= ref + NLL_TOLERANCE if key == "kde_nll" else ours <= (1 + ERROR_TOLERANCE) * ref
+                within = meets_target(key, ours, ref) if not np.isnan(ref) else None
                 rows.append({"run": path.parent.name, "scene": metrics["scene"], "epochs": metrics["epochs"],
                              "derivative": metrics["derivative"], "rule": rule, "metric": key, "ours": ours,
-                             "published": ref, "within_target": bool(within) if not np.isnan(ref) else None,
+                             "published": ref, "within_target": within,
                              "commit": (metrics.get("commit") or "")[:10]})
     return pd.DataFrame(rows)

@@ -248,3 +248,11 @@ def test_rerun_reference_covers_every_split_and_derivative():
     for derivative in ("central", "causal"):
         assert sorted(validation.RERUN_BEST_OF_20[derivative]) == sorted(SPLITS)
         assert all(0 < ade < fde for ade, fde in validation.RERUN_BEST_OF_20[derivative].values())
+
+
+def test_meets_target_is_five_percent_on_errors_and_015_nats_on_the_kde_nll():
+    from riskpred.eth_ucy_experiment import meets_target
+    assert meets_target("ml_ade", 0.104, 0.10) and not meets_target("ml_ade", 0.106, 0.10)
+    assert meets_target("best_of_20_fde", 0.05, 0.10)  # better than the reference
+    assert meets_target("kde_nll", -1.16, -1.30) and not meets_target("kde_nll", -1.14, -1.30)
+    assert meets_target("kde_nll", -2.0, -1.30)

@@ -24,7 +24,7 @@ from matplotlib.ticker import MaxNLocator
 
 from riskpred import paths
 from riskpred.data.eth_ucy import SPLITS
-from riskpred.eth_ucy_experiment import ERROR_TOLERANCE, HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
+from riskpred.eth_ucy_experiment import ERROR_TOLERANCE, HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig, meets_target
 
 METRIC_LABELS = {"ml_ade": "ML ADE", "ml_fde": "ML FDE", "best_of_20_ade": "best-of-20 ADE",
                  "best_of_20_fde": "best-of-20 FDE", "kde_nll": "KDE NLL"}  # the published table's names
@@ -410,7 +410,7 @@ def rerun_comparison(long_table: pd.DataFrame, rule: str) -> pd.DataFrame:
                 ours = float(mine[key])
                 out.append({"scene": run.scene, "derivative": run.derivative, "metric": METRIC_LABELS[key],
                             "run": f"{run.run} ({int(run.epochs)} epochs)", "ours": ours, "rerun": ref,
-                            "ours - rerun": ours - ref, "target rerun": _mark(ours <= (1 + ERROR_TOLERANCE) * ref)})
+                            "ours - rerun": ours - ref, "target rerun": _mark(meets_target(key, ours, ref))})
     if not out:
         return pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=index_names))
     frame = pd.DataFrame(out)
