@@ -7,6 +7,10 @@ import argparse
 import importlib
 import sys
 
+from riskpred.allocator import request_huge_pages
+
+request_huge_pages()  # before any command imports torch and allocates (riskpred/allocator.py)
+
 # Order is the order shown by --help.
 COMMAND_MODULES = (
     "sample_city",
