@@ -12,6 +12,7 @@ resumes."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -76,6 +77,21 @@ def test_committed_checkpoint_reproduces_its_per_agent_errors(run, shared_data, 
 
 IN_PROGRESS = paths.REPO_ROOT / "results" / "eth_ucy_in_progress"
 UNFINISHED = sorted(IN_PROGRESS.glob("*/checkpoints/epoch_*.pt"))
+RESULTS_README = paths.REPO_ROOT / "results" / "README.md"
+NOTHING_IN_PROGRESS = "No run is in progress now"
+
+
+def test_results_readme_lists_exactly_the_runs_in_progress():
+    """results/README.md's in-progress section names one bullet per folder under eth_ucy_in_progress,
+    or says that none is in progress when the folder is absent or empty."""
+    text = RESULTS_README.read_text()
+    start = text.index("## eth_ucy_in_progress/<run>/")
+    section = text[start:text.index("\n## ", start + 1)]
+    listed = re.findall(r"^- `([a-z0-9_]+)/`:", section, flags=re.MULTILINE)
+    folders = sorted(p.name for p in IN_PROGRESS.iterdir() if p.is_dir()) if IN_PROGRESS.exists() else []
+    assert listed == folders, f"{RESULTS_README}: bullets {listed}, folders {folders} in {IN_PROGRESS}"
+    assert (NOTHING_IN_PROGRESS in section) == (not folders), f"{RESULTS_README}: '{NOTHING_IN_PROGRESS}'"
+    assert sorted(p.parent.parent.name for p in UNFINISHED) == folders, "each folder holds one checkpoint"
 
 
 @pytest.mark.parametrize("path", UNFINISHED, ids=[p.parent.parent.name for p in UNFINISHED])
@@ -96,3 +112,8 @@ def test_an_unfinished_run_is_resumable_by_the_protocol_and_says_what_trained_it
     assert [s["first_epoch"] for s in segments] == [1] + [s["last_epoch"] + 1 for s in segments[:-1]]
     assert segments[-1]["last_epoch"] == state["epoch"]
     assert all(s.get("recorded", True) and s["dirty"] is False and len(s["commit"]) == 40 for s in segments)
+
+
+
+if not UNFINISHED:  # pytest would report the empty parameter set as a skip; the README test covers this state
+    del test_an_unfinished_run_is_resumable_by_the_protocol_and_says_what_trained_it
