@@ -114,6 +114,5 @@ def test_an_unfinished_run_is_resumable_by_the_protocol_and_says_what_trained_it
     assert all(s.get("recorded", True) and s["dirty"] is False and len(s["commit"]) == 40 for s in segments)
 
 
-
 if not UNFINISHED:  # pytest would report the empty parameter set as a skip; the README test covers this state
     del test_an_unfinished_run_is_resumable_by_the_protocol_and_says_what_trained_it
