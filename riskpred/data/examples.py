@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterator, Optional, Sequence
+from typing import Callable, Iterator, Optional, Sequence
 
 import numpy as np
 import torch
@@ -320,22 +320,43 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
         raise ValueError(f"batch_stride: expected >= 1, got {batch_stride}")
     builder = builder or ExampleBuilder(scenes, node_type, config)
     index = strided(builder.index(min_history, min_future, frequency_multiplier), timestep_stride)
+    # drawn up front, so that prefetching does not change the random stream
+    plan = batch_plan(len(index), batch_size, shuffle, seed, augment, config.augment_step_deg)[::batch_stride]
+    jobs = [(lambda p=p: builder.build(index.take(p.rows), p.rotation_deg)) for p in plan]
+    yield from prefetched(jobs, prefetch)
+
+
+@dataclass
+class PlannedBatch:
+    rows: np.ndarray  # [G] rows of the example index
+    rotation_deg: Optional[np.ndarray]  # [G] augmentation angles, None without augmentation
+
+
+def batch_plan(num_examples: int, batch_size: int, shuffle: bool, seed: int, augment: bool,
+               augment_step_deg: float) -> list[PlannedBatch]:
+    """The batches of one pass: one numpy Generator draws the permutation, then
+    each batch's rotations (multiples of ``augment_step_deg``); a torchrun rank
+    builds its share of the same plan (``distributed.sharded_batches``)."""
+    if batch_size < 1:
+        raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
     rng = np.random.default_rng(seed)
-    order = rng.permutation(len(index)) if shuffle else np.arange(len(index))
-    steps = int(round(360.0 / config.augment_step_deg))
-    plan = []  # drawn up front so that prefetching does not change the random stream
-    for start in range(0, len(order), batch_size):
+    order = rng.permutation(num_examples) if shuffle else np.arange(num_examples)
+    steps = int(round(360.0 / augment_step_deg))
+    plan = []
+    for start in range(0, num_examples, batch_size):
         rows = order[start:start + batch_size]
-        plan.append((rows, rng.integers(0, steps, rows.size) * config.augment_step_deg if augment else None))
-    plan = plan[::batch_stride]
-    if prefetch <= 0:
-        for rows, angles in plan:
-            yield builder.build(index.take(rows), angles)
+        angles = rng.integers(0, steps, rows.size) * augment_step_deg if augment else None
+        plan.append(PlannedBatch(rows, angles))
+    return plan
+
+
+def prefetched(jobs: Sequence[Callable[[], Batch]], depth: int) -> Iterator[Batch]:
+    """The batches ``job()`` of ``jobs`` in order; with ``depth`` > 0 a
+    background thread builds up to ``depth`` of them ahead of the consumer."""
+    if depth <= 0:
+        for job in jobs:
+            yield job()
         return
-    yield from _prefetched([(lambda r=r, a=a: builder.build(index.take(r), a)) for r, a in plan], prefetch)
-
-
-def _prefetched(jobs: list, depth: int) -> Iterator[Batch]:
     import queue
     import threading
 

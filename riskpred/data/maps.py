@@ -112,26 +112,34 @@ class MapAtlas:
                    torch.as_tensor([s[1] for s in sizes], dtype=torch.long))
 
 
-def patch_grid(centre_px: torch.Tensor, heading: torch.Tensor, patch: tuple[int, int, int, int]) -> torch.Tensor:
-    """Sampling points [B, R, S, 2] (raster pixel coordinates, float) of rotated
-    patches, built with ``affine_grid``: R = behind + ahead rows, S = 2 * lateral."""
+def _patch_theta(centre_px: torch.Tensor, heading: torch.Tensor, patch: tuple[int, int, int, int]) -> torch.Tensor:
+    """[B, 2, 3] float64: the affine map from ``affine_grid``'s normalised
+    output coordinates (u over the S = 2 * lateral columns, v over the R =
+    behind + ahead rows, align_corners=True) to raster pixels (x, y)."""
     lat_neg, behind, lat_pos, ahead = patch
     rows, cols = behind + ahead, lat_neg + lat_pos
-    batch = centre_px.shape[0]
     cos, sin = torch.cos(heading), torch.sin(heading)
-    # affine_grid (align_corners=True) gives u in [-1, 1] over the S columns and
-    # v over the R rows; map (u, v) to the (forward, left) pixel offset, then rotate.
+    # (u, v) -> (forward, left) pixel offset -> rotated by the heading -> + centre:
+    # fwd = fwd_scale v + fwd_shift, lat = lat_scale u + lat_shift
     fwd_scale, fwd_shift = (rows - 1) / 2.0, (rows - 1) / 2.0 - behind
     lat_scale, lat_shift = (cols - 1) / 2.0, (cols - 1) / 2.0 - lat_neg
-    theta = torch.zeros(batch, 2, 3, dtype=torch.float64)
-    # output (px_x, px_y) = centre + R @ [fwd, lat]; fwd = fwd_scale v + fwd_shift, lat = lat_scale u + lat_shift
+    theta = torch.zeros(centre_px.shape[0], 2, 3, dtype=torch.float64, device=centre_px.device)
     theta[:, 0, 0] = -sin * lat_scale
     theta[:, 0, 1] = cos * fwd_scale
     theta[:, 0, 2] = centre_px[:, 0] + cos * fwd_shift - sin * lat_shift
     theta[:, 1, 0] = cos * lat_scale
     theta[:, 1, 1] = sin * fwd_scale
     theta[:, 1, 2] = centre_px[:, 1] + sin * fwd_shift + cos * lat_shift
-    return F.affine_grid(theta, [batch, 1, rows, cols], align_corners=True)  # [B, R, S, 2]
+    return theta
+
+
+def patch_grid(centre_px: torch.Tensor, heading: torch.Tensor, patch: tuple[int, int, int, int]) -> torch.Tensor:
+    """Sampling points [B, R, S, 2] (raster pixel coordinates x, y, float64)
+    of rotated patches, built with ``affine_grid``: R = behind + ahead rows,
+    S = 2 * lateral."""
+    lat_neg, behind, lat_pos, ahead = patch
+    theta = _patch_theta(centre_px.double(), heading.double(), patch)
+    return F.affine_grid(theta, [theta.shape[0], 1, behind + ahead, lat_neg + lat_pos], align_corners=True)
 
 
 def crop_patches(atlas: MapAtlas, map_index: torch.Tensor, centre_px: torch.Tensor, heading: torch.Tensor,
@@ -140,13 +148,18 @@ def crop_patches(atlas: MapAtlas, map_index: torch.Tensor, centre_px: torch.Tens
     (pixels of map ``map_index`` [B]) with ``heading`` [B] (rad, CCW from +x).
 
     One gather cuts an axis-aligned window around each rotated patch (any
-    rotation fits), then ``grid_sample`` interpolates bilinearly inside it."""
+    rotation fits), then ``grid_sample`` interpolates bilinearly inside it.
+    The sampling grid is ``patch_grid``'s points in the window's normalised
+    coordinates; the shift and scale into the window and the swap to
+    grid_sample's (column, row) order are folded into the [B, 2, 3] affine
+    matrix (float64), so the grid itself is made once, in float32, in window
+    coordinates (|value| <= 1; about 1e-5 px from the float64 points)."""
     lat_neg, behind, lat_pos, ahead = patch
     rows, cols = behind + ahead, lat_neg + lat_pos
     device = atlas.pixels.device
     centre_px, heading = centre_px.double().to(device), heading.double().to(device)
     batch = centre_px.shape[0]
-    points = patch_grid(centre_px, heading, patch)  # [B, R, S, 2] raster pixels
+    theta = _patch_theta(centre_px, heading, patch)  # normalised patch -> raster pixels (x, y)
     # window of side W around the patch's middle: half-diagonal + 1 px for the bilinear neighbour
     side = int(math.ceil(math.hypot(rows, cols))) + 4
     mid_fwd, mid_lat = (rows - 1) / 2.0 - behind, (cols - 1) / 2.0 - lat_neg
@@ -169,7 +182,17 @@ def crop_patches(atlas: MapAtlas, map_index: torch.Tensor, centre_px: torch.Tens
     if not all_inside:
         window = window * inside[..., None]
     window = window.permute(0, 3, 1, 2).float()  # [B, C, W, W]
-    local = (points - origin[:, None, None, :].double()) * (2.0 / (side - 1)) - 1.0  # [B, R, S, 2] (x, y)
-    grid = local.flip(-1).float()  # grid_sample wants (column = y, row = x)
+    # raster pixel p -> window coordinate (p - origin) * 2 / (W - 1) - 1, rows
+    # swapped: grid_sample wants (column = y, row = x)
+    scale = 2.0 / (side - 1)
+    local = theta.flip(1) * scale
+    local[:, :, 2] -= origin.flip(-1).double() * scale + 1.0
+    local = local.float()
+    # affine_grid(local) (align_corners=True) as one broadcast sum, 2x faster:
+    # grid[b, r, s] = local[b] @ (u_s, v_r, 1), u and v evenly from -1 to 1
+    u = torch.linspace(-1.0, 1.0, cols, device=device)
+    v = torch.linspace(-1.0, 1.0, rows, device=device)
+    grid = (local[:, None, None, :, 0] * u[None, None, :, None]
+            + (local[:, None, None, :, 1] * v[None, :, None, None] + local[:, None, None, :, 2]))  # [B, R, S, 2]
     out = F.grid_sample(window, grid, mode="bilinear", padding_mode="zeros", align_corners=True)  # [B, C, R, S]
     return out / 255.0

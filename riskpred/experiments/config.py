@@ -40,6 +40,9 @@ class ExperimentConfig:
     most_likely_mode: str = "most_likely_z"  # the nuScenes "most likely" (the paper's); or full_dist_mode
     eval_batch_size: int = 256
     torch_threads: int = 0  # 0: leave torch's default
+    # batches built ahead of the model by a background thread (0: none); the
+    # same batches either way, so results do not depend on it
+    prefetch_batches: int = 1
     model: ModelConfig = field(default_factory=ModelConfig.int_ee_me)
 
     def __post_init__(self) -> None:
@@ -48,6 +51,8 @@ class ExperimentConfig:
         if self.most_likely_mode not in MOST_LIKELY_MODES:
             raise ValueError(f"ExperimentConfig.most_likely_mode: expected one of {MOST_LIKELY_MODES}, "
                              f"got {self.most_likely_mode!r}")
+        if self.prefetch_batches < 0:
+            raise ValueError(f"ExperimentConfig.prefetch_batches: expected >= 0, got {self.prefetch_batches}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

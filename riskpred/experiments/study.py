@@ -43,7 +43,8 @@ def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentCon
             batches = distributed.training_batches(
                 scenes, node_type, data_config, builders[node_type], batch_size=cfg.batch_size, shuffle=True,
                 seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
-                frequency_multiplier=cfg.frequency_multiplier, timestep_stride=cfg.train_stride)
+                frequency_multiplier=cfg.frequency_multiplier, timestep_stride=cfg.train_stride,
+                prefetch=cfg.prefetch_batches)
             for batch in batches:
                 yield weight_batch(batch, cfg.scheme, heatmaps)
 
@@ -103,7 +104,8 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
     for node_type in cfg.node_types:
         builder = ExampleBuilder(scenes, node_type, data_config)
         batches = iterate_batches(scenes, node_type, data_config, batch_size=cfg.eval_batch_size,
-                                  min_future=cfg.eval_min_future, builder=builder, timestep_stride=cfg.eval_stride)
+                                  min_future=cfg.eval_min_future, builder=builder, timestep_stride=cfg.eval_stride,
+                                  prefetch=cfg.prefetch_batches)
         for batch in tqdm(batches, desc=f"evaluate {node_type}", disable=not progress, leave=False):
             batch = batch.to(cfg.device)
             with seeded_draws(generator, cfg.device):

@@ -34,7 +34,11 @@ class CNNMapEncoder(nn.Module):
         """[B, C, H, W] in [0, 1] -> [B, output_size]"""
         if tuple(patch.shape[-2:]) != tuple(self.patch_hw):
             raise ValueError(f"map_patch: expected spatial size {self.patch_hw}, got {tuple(patch.shape[-2:])}")
-        x = patch * 2.0 - 1.0
+        # channels-last: oneDNN's convolutions over these few channels run about
+        # 1.5x faster in that layout (forward and backward), same sums up to
+        # float rounding; ``flatten`` reads the logical [C, h, w] order in
+        # either layout.
+        x = (patch * 2.0 - 1.0).contiguous(memory_format=torch.channels_last)
         for conv in self.convs:
             x = nn.functional.leaky_relu(conv(x), 0.2)
         return self.fc(torch.flatten(x, start_dim=1))  # [B, C*h*w] -> [B, out]

@@ -44,7 +44,15 @@ from torch import nn
 
 from riskpred.data.batch import Batch
 from riskpred.data.config import DataConfig
-from riskpred.data.examples import ExampleBuilder, ExampleIndex, iterate_batches, strided
+from riskpred.data.examples import (
+    ExampleBuilder,
+    ExampleIndex,
+    PlannedBatch,
+    batch_plan,
+    iterate_batches,
+    prefetched,
+    strided,
+)
 from riskpred.data.scenes import SceneArrays
 from riskpred.model.trajectron import NodeCVAE, Trajectron
 
@@ -159,49 +167,28 @@ def shard_batch(batch: Batch, rank: int, world_size: int) -> Batch:
     return replace(batch, **sliced)
 
 
-@dataclass
-class PlannedBatch:
-    rows: np.ndarray  # [G] rows of the example index
-    rotation_deg: Optional[np.ndarray]  # [G] augmentation angles, None without augmentation
-
-
-def batch_plan(num_examples: int, batch_size: int, shuffle: bool, seed: int, augment: bool,
-               augment_step_deg: float) -> list[PlannedBatch]:
-    """The global batches of one pass, drawn exactly as ``iterate_batches``
-    draws them (one numpy Generator: the permutation, then each batch's
-    rotations), so that one rank's plan is the single-process one."""
-    if batch_size < 1:
-        raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(num_examples) if shuffle else np.arange(num_examples)
-    steps = int(round(360.0 / augment_step_deg))
-    plan = []
-    for start in range(0, num_examples, batch_size):
-        rows = order[start:start + batch_size]
-        angles = rng.integers(0, steps, rows.size) * augment_step_deg if augment else None
-        plan.append(PlannedBatch(rows, angles))
-    return plan
-
-
 def sharded_batches(builder: ExampleBuilder, index: ExampleIndex, plan: list[PlannedBatch], rank: int,
-                    world_size: int) -> Iterator[Batch]:
+                    world_size: int, prefetch: int = 0) -> Iterator[Batch]:
     """This rank's share of every planned global batch, built from its rows
-    only; global batches of fewer than ``world_size`` examples are skipped."""
+    only (``prefetch`` of them ahead, as ``iterate_batches``); global batches
+    of fewer than ``world_size`` examples are skipped."""
+    jobs = []
     for planned in plan:
         if planned.rows.size < world_size:
             continue
         share = shard_rows(np.arange(planned.rows.size), rank, world_size)
         angles = None if planned.rotation_deg is None else planned.rotation_deg[share]
-        yield builder.build(index.take(planned.rows[share]), angles)
+        jobs.append(lambda rows=planned.rows[share], angles=angles: builder.build(index.take(rows), angles))
+    return prefetched(jobs, prefetch)
 
 
 def iterate_shard(builder: ExampleBuilder, rank: int, world_size: int, batch_size: int = 256,
                   shuffle: bool = False, seed: int = 0, augment: bool = False, frequency_multiplier: bool = False,
-                  timestep_stride: int = 1) -> Iterator[Batch]:
+                  timestep_stride: int = 1, prefetch: int = 0) -> Iterator[Batch]:
     """``iterate_batches`` (same arguments, same global batches) for one rank."""
     index = strided(builder.index(None, None, frequency_multiplier), timestep_stride)
     plan = batch_plan(len(index), batch_size, shuffle, seed, augment, builder.config.augment_step_deg)
-    return sharded_batches(builder, index, plan, rank, world_size)
+    return sharded_batches(builder, index, plan, rank, world_size, prefetch)
 
 
 def training_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataConfig, builder: ExampleBuilder,

@@ -1,0 +1,131 @@
+"""Training throughput on the sample city, this tree against an earlier commit, in one command.
+
+What is timed is what an epoch of ``riskpred train`` does per batch: the
+study's own batch stream (``experiments.study._train_batches``: the
+shuffled, rotation-augmented, frequency-multiplied training examples of one
+node type, built by that code's ``ExampleBuilder`` -- map patches included --
+and weighted by the baseline scheme, with whatever batch prefetching that
+code's ``ExperimentConfig`` defaults to) and one ``train_step`` per batch
+(annealers, loss, backward, gradient clipping, Adam), at the city profile's
+model. ``--batches`` batches are timed after two warm-up batches;
+examples/s = examples / wall time.
+
+Each code runs in its own process: the working tree, and ``--before REV``
+exported with ``git archive`` into a temporary folder (its package on
+``PYTHONPATH``). The two alternate ``--repeats`` times; both read the same
+cached sample city (``RISKPRED_CACHE``, default ``cache/``). The table gives
+min / median / max per code and the ratio of the medians.
+
+    .venv/bin/python bench/bench_city_train.py --before REV [--node-type VEHICLE] [--threads 1] \\
+        [--batches 10] [--repeats 3]
+
+Needs the sample city (``make sample``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def worker(node_type: str, threads: int, batches: int) -> dict:
+    """Runs inside the code under test: examples/s of ``batches`` training batches."""
+    import itertools
+    import time
+
+    import torch
+
+    from riskpred.data.config import nuscenes_config
+    from riskpred.data.examples import ExampleBuilder
+    from riskpred.experiments import study
+    from riskpred.experiments.config import ExperimentConfig
+    from riskpred.experiments.data import load_experiment_data
+    from riskpred.model.trajectron import Trajectron
+    from riskpred.training.config import TrainConfig
+    from riskpred.training.loop import make_optimizers, train_step
+
+    torch.set_num_threads(threads)
+    data = load_experiment_data(None, "v1.0-sumo")
+    data_config = nuscenes_config()
+    cfg = ExperimentConfig(node_types=(node_type,))
+    builders = {node_type: ExampleBuilder(data.train_scenes, node_type, data_config)}
+    stream = study._train_batches(data.train_scenes, {}, data_config, cfg, builders)(1)
+    torch.manual_seed(0)
+    model = Trajectron(cfg.model)
+    model.train()
+    train_cfg = TrainConfig.int_ee_me()
+    opts, scheds = make_optimizers(model, train_cfg)
+    for batch in itertools.islice(stream, 2):  # warm-up
+        train_step(model, batch, opts, scheds, train_cfg.grad_clip)
+    examples, start = 0, time.perf_counter()
+    for batch in itertools.islice(stream, batches):
+        train_step(model, batch, opts, scheds, train_cfg.grad_clip)
+        examples += batch.size
+    seconds = time.perf_counter() - start
+    return {"examples": examples, "seconds": seconds, "examples_per_s": examples / seconds}
+
+
+def run_code(root: Path, args) -> float:
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": str(args.threads),
+           "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache"))}
+    command = [sys.executable, "-W", "ignore", __file__, "--worker", "--node-type", args.node_type,
+               "--threads", str(args.threads), "--batches", str(args.batches)]
+    done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_city_train: the code in {root} failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])["examples_per_s"]
+
+
+def export_commit(rev: str, folder: Path) -> str:
+    """``rev``'s tree (its ``riskpred`` package) into ``folder``; returns the full hash."""
+    commit = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=REPO, capture_output=True,
+                            text=True)
+    if commit.returncode != 0:
+        raise SystemExit(f"bench_city_train: --before {rev!r} is not a commit of this repository")
+    archive = subprocess.run(["git", "archive", commit.stdout.strip(), "riskpred"], cwd=REPO, capture_output=True,
+                             check=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
+    return commit.stdout.strip()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", help="the earlier commit (any git revision)")
+    ap.add_argument("--node-type", default="VEHICLE", choices=("VEHICLE", "PEDESTRIAN"))
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--batches", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.node_type, args.threads, args.batches)))
+        return 0
+    if not args.before:
+        ap.error("--before REV is required")
+    rates: dict[str, list[float]] = {"before": [], "this tree": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        commit = export_commit(args.before, Path(tmp))
+        for repeat in range(args.repeats):
+            for code, root in (("before", Path(tmp)), ("this tree", REPO)):
+                rates[code].append(run_code(root, args))
+                print(f"repeat {repeat + 1}: {code} {rates[code][-1]:.1f} examples/s", flush=True)
+    print(f"sample city, {args.node_type} training, batch 256, torch threads {args.threads}, {args.batches} batches "
+          f"after 2 warm-up, {args.repeats} repeats; before = {commit[:12]}")
+    print(f"| {'code':10s} | {'min ex/s':>9s} | {'median ex/s':>11s} | {'max ex/s':>9s} |")
+    print(f"|{'-' * 12}|{'-' * 11}|{'-' * 13}|{'-' * 11}|")
+    for code, values in rates.items():
+        print(f"| {code:10s} | {min(values):9.1f} | {statistics.median(values):11.1f} | {max(values):9.1f} |")
+    ratio = statistics.median(rates["this tree"]) / statistics.median(rates["before"])
+    print(f"speed-up of this tree (ratio of the medians): {ratio:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
