@@ -177,8 +177,8 @@ def test_the_training_segment_records_the_tree_as_the_run_found_it(dataroot, tmp
 
     at_start = {"commit": "a" * 40, "dirty": False, "untracked_files": 0}
     later = {"commit": "a" * 40, "dirty": True, "untracked_files": 1}  # what git would say after the heatmaps
-    monkeypatch.setattr(study, "source_commit", lambda: dict(at_start))
-    monkeypatch.setattr(provenance, "source_commit", lambda: dict(later))
+    monkeypatch.setattr(study, "source_commit", lambda **_: dict(at_start))
+    monkeypatch.setattr(provenance, "source_commit", lambda **_: dict(later))
     monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "run"
     assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--epochs", "1",
@@ -187,3 +187,27 @@ def test_the_training_segment_records_the_tree_as_the_run_found_it(dataroot, tmp
     segment = metrics["training_segments"][0]
     assert (segment["dirty"], segment["untracked_files"]) == (False, 0)
     assert (metrics["dirty"], metrics["untracked_files"]) == (False, 0)
+
+
+def test_a_runs_own_folder_is_no_change_of_the_tree(tmp_path):
+    """An epoch file not yet committed in the run's own folder (what a resume
+    finds) leaves the tree clean; the same file elsewhere makes it dirty."""
+    import subprocess
+
+    from riskpred.training.provenance import source_commit
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", "code.py")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "code")
+    run = tmp_path / "results" / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "epoch_0003.pt").write_bytes(b"weights")
+    clean = source_commit(tmp_path, outputs=run)
+    assert (clean["dirty"], clean["untracked_files"]) == (False, 0) and len(clean["commit"]) == 40
+    assert source_commit(tmp_path)["untracked_files"] == 1
+    (tmp_path / "new_module.py").write_text("y = 2\n")
+    assert source_commit(tmp_path, outputs=run)["untracked_files"] == 1

@@ -143,7 +143,7 @@ def run_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path | str, root: Path | str | No
     out_dir = Path(out_dir)
     if fresh and out_dir.exists():
         shutil.rmtree(out_dir)
-    commit = source_commit()  # the code as it is when the run starts (its modules are loaded by now)
+    commit = source_commit(outputs=out_dir)  # the code as it is when the run starts (its modules are loaded by now)
     start = time.perf_counter()
     result, report = train_eth_ucy(cfg, out_dir, root, progress, commit, tensorboard_dir)
     train_seconds = time.perf_counter() - start

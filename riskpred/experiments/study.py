@@ -165,10 +165,10 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
     write ``per_example.csv``, ``metrics.json`` and ``config.json`` to ``out_dir``.
     An existing run in ``out_dir`` is resumed, or with ``fresh`` discarded first
     (after the data are checked: a refused run leaves ``out_dir`` as it was)."""
-    commit = source_commit()  # the code as it is when the run starts
+    out_dir = Path(out_dir)
+    commit = source_commit(outputs=out_dir)  # the code as it is when the run starts
     data = load_experiment_data(dataroot, version, city_seed, train_split, test_split)
     check_examples(data, cfg)
-    out_dir = Path(out_dir)
     if fresh and out_dir.exists():
         shutil.rmtree(out_dir)
     heatmaps = experiment_heatmaps(data, path=out_dir / "heatmaps.npz")

@@ -19,15 +19,23 @@ from riskpred import paths
 COMMAND_VARIABLE = "RISKPRED_COMMAND"
 
 
-def source_commit(root: Path | None = None) -> dict:
+def source_commit(root: Path | None = None, outputs: Path | str | None = None) -> dict:
     """The git commit of the code that runs and whether its tree differed from it:
     ``dirty`` counts changed tracked files and untracked files that git does not
     ignore (a new module would change what runs), ``untracked_files`` the latter;
-    None values outside a git checkout."""
+    None values outside a git checkout. ``outputs``, a run's own folder, is left
+    out when it lies in the tree: its epoch files and heatmaps are what the run
+    writes, not code (a resumed run finds its newest epoch file there, not yet
+    committed)."""
     root = root or paths.REPO_ROOT
+    pathspec = []
+    if outputs is not None:
+        folder = Path(outputs).resolve()
+        if folder.is_relative_to(Path(root).resolve()):
+            pathspec = ["--", ".", f":(exclude){folder.relative_to(Path(root).resolve()).as_posix()}"]
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-        status = subprocess.run(["git", "status", "--porcelain"], cwd=root,
+        status = subprocess.run(["git", "status", "--porcelain", *pathspec], cwd=root,
                                 capture_output=True, text=True, check=True)
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None, "untracked_files": None}
