@@ -199,8 +199,10 @@ def test_prefetch_gives_the_same_batches():
     cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
     kwargs = dict(batch_size=4, shuffle=True, seed=5, augment=True)
     plain = list(iterate_batches([scene], "PEDESTRIAN", cfg, **kwargs))
-    ahead = list(iterate_batches([scene], "PEDESTRIAN", cfg, prefetch=2, **kwargs))
-    assert len(plain) == len(ahead) > 1
+    stream = iterate_batches([scene], "PEDESTRIAN", cfg, prefetch=2, **kwargs)
+    announced = len(stream)  # known before any batch is built: a progress bar's total
+    ahead = list(stream)
+    assert len(plain) == len(ahead) == announced > 1
     for a, b in zip(plain, ahead):
         torch.testing.assert_close(a.hist_st, b.hist_st)
         torch.testing.assert_close(a.rotation_deg, b.rotation_deg)

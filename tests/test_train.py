@@ -40,7 +40,9 @@ def test_checkpoint_layout_and_config(tmp_path):
     assert res.last_checkpoint == latest_checkpoint(tmp_path)
     state = load_checkpoint(res.last_checkpoint)
     assert set(state) == {"epoch", "model", "optimizers", "schedulers", "rng", "history", "config", "segments"}
-    assert state["segments"] == [{"first_epoch": 1, "last_epoch": 2}] == res.segments
+    assert state["segments"] == res.segments and len(res.segments) == 1
+    assert {k: v for k, v in res.segments[0].items() if k != "train_seconds"} == {"first_epoch": 1, "last_epoch": 2}
+    assert res.segments[0]["train_seconds"] > 0
     assert set(state["optimizers"]) == {"PEDESTRIAN", "VEHICLE"}
     assert set(state["rng"]) == {"python", "numpy", "torch", "cuda"}
     conf = json.loads((tmp_path / "config.json").read_text())
@@ -70,13 +72,20 @@ def test_segments_say_which_invocation_trained_which_epochs(tmp_path):
     model, _ = tiny_training()
     res = train(model, batches, TrainConfig(epochs=4, seed=0), tmp_path, progress=False, provenance={"commit": "b"})
     expected = [{"first_epoch": 1, "last_epoch": 2, "commit": "a"}, {"first_epoch": 3, "last_epoch": 4, "commit": "b"}]
-    assert res.segments == expected
-    assert load_checkpoint(checkpoint_path(tmp_path, 4))["segments"] == expected
-    assert load_checkpoint(checkpoint_path(tmp_path, 3))["segments"] == [expected[0], {**expected[1], "last_epoch": 3}]
+
+    def untimed(segments):
+        assert all(s["train_seconds"] > 0 for s in segments)
+        return [{k: v for k, v in s.items() if k != "train_seconds"} for s in segments]
+
+    assert untimed(res.segments) == expected
+    assert load_checkpoint(checkpoint_path(tmp_path, 4))["segments"] == res.segments
+    third = load_checkpoint(checkpoint_path(tmp_path, 3))["segments"]
+    assert untimed(third) == [expected[0], {**expected[1], "last_epoch": 3}]
+    assert third[1]["train_seconds"] <= res.segments[1]["train_seconds"]  # one epoch of this call's two
     # nothing left to train: the segments are those of the checkpoint, none added
     model, _ = tiny_training()
     assert train(model, batches, TrainConfig(epochs=4, seed=0), tmp_path, progress=False,
-                 provenance={"commit": "c"}).segments == expected
+                 provenance={"commit": "c"}).segments == res.segments
 
 
 def test_a_checkpoint_from_before_segments_counts_as_one_unrecorded_segment(tmp_path):
@@ -88,8 +97,9 @@ def test_a_checkpoint_from_before_segments_counts_as_one_unrecorded_segment(tmp_
     torch.save(state, path)
     model, _ = tiny_training()
     res = train(model, batches, TrainConfig(epochs=3, seed=0), tmp_path, progress=False, provenance={"commit": "b"})
-    assert res.segments == [{"first_epoch": 1, "last_epoch": 2, "recorded": False},
-                            {"first_epoch": 3, "last_epoch": 3, "commit": "b"}]
+    assert res.segments[0] == {"first_epoch": 1, "last_epoch": 2, "recorded": False}
+    assert res.segments[1].pop("train_seconds") > 0
+    assert res.segments[1] == {"first_epoch": 3, "last_epoch": 3, "commit": "b"}
 
 
 def test_a_resume_on_other_data_is_refused_and_one_on_the_same_data_continues(tmp_path):

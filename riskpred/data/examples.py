@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterator, Optional, Sequence
+from typing import Callable, Iterable, Iterator, Optional, Sequence
 
 import numpy as np
 import torch
@@ -304,7 +304,7 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
                     shuffle: bool = False, seed: int = 0, augment: bool = False,
                     frequency_multiplier: bool = False, min_history: Optional[int] = None,
                     min_future: Optional[int] = None, builder: Optional[ExampleBuilder] = None,
-                    prefetch: int = 0, timestep_stride: int = 1, batch_stride: int = 1) -> Iterator[Batch]:
+                    prefetch: int = 0, timestep_stride: int = 1, batch_stride: int = 1) -> "Counted":
     """Batches of ``node_type`` examples over ``scenes`` (one pass). ``augment``
     draws a rotation k * config.augment_step_deg per example; ``frequency_multiplier``
     repeats curvy vehicle tracks (Trajectron++ node_freq_mult_train). With
@@ -313,7 +313,8 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
     ``timestep_stride`` > 1 keeps only examples whose current timestep is a
     multiple of it (a smaller, still diverse training set for quick runs).
     ``batch_stride`` k > 1 yields only batches 0, k, 2k, ... of the pass, each
-    exactly as the whole pass builds it, without building the others (an audit)."""
+    exactly as the whole pass builds it, without building the others (an audit).
+    The batches are built as the iteration reaches them; ``len`` is their number."""
     if timestep_stride < 1:
         raise ValueError(f"timestep_stride: expected >= 1, got {timestep_stride}")
     if batch_stride < 1:
@@ -323,7 +324,7 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
     # drawn up front, so that prefetching does not change the random stream
     plan = batch_plan(len(index), batch_size, shuffle, seed, augment, config.augment_step_deg)[::batch_stride]
     jobs = [(lambda p=p: builder.build(index.take(p.rows), p.rotation_deg)) for p in plan]
-    yield from prefetched(jobs, prefetch)
+    return prefetched(jobs, prefetch)
 
 
 @dataclass
@@ -350,9 +351,28 @@ def batch_plan(num_examples: int, batch_size: int, shuffle: bool, seed: int, aug
     return plan
 
 
-def prefetched(jobs: Sequence[Callable[[], Batch]], depth: int) -> Iterator[Batch]:
-    """The batches ``job()`` of ``jobs`` in order; with ``depth`` > 0 a
-    background thread builds up to ``depth`` of them ahead of the consumer."""
+@dataclass
+class Counted:
+    """An iterable of a known number of items, iterated once: a progress bar
+    over it shows the total and the time left."""
+    items: Iterable
+    count: int
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator:
+        return iter(self.items)
+
+
+def prefetched(jobs: Sequence[Callable[[], Batch]], depth: int) -> Counted:
+    """The batches ``job()`` of ``jobs`` in order, each built when the
+    iteration reaches it; with ``depth`` > 0 a background thread builds up to
+    ``depth`` of them ahead of the consumer."""
+    return Counted(_built(jobs, depth), len(jobs))
+
+
+def _built(jobs: Sequence[Callable[[], Batch]], depth: int) -> Iterator[Batch]:
     if depth <= 0:
         for job in jobs:
             yield job()

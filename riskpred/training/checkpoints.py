@@ -12,8 +12,9 @@ A checkpoint holds ``epoch``, ``model`` (state dict, with the per-type
 annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
 ``rng`` (python, numpy, torch CPU and CUDA states; ``rng_by_rank`` under
 torchrun), ``history``, the config and ``segments``: which invocation trained
-which epochs (first and last epoch, plus the caller's provenance, e.g. the
-commit and command), so a run resumed across invocations says what ran where;
+which epochs (first and last epoch, the wall-clock seconds its epochs took,
+``train_seconds``, plus the caller's provenance, e.g. the commit and command;
+segments recorded before the seconds were lack them), so a run resumed across invocations says what ran where;
 imported weights, and a checkpoint written before segments were recorded,
 count their epochs as one segment with ``recorded: False``. When the caller
 says what the batches are drawn from (``data``, e.g. the ETH/UCY split and

@@ -45,6 +45,7 @@ from torch import nn
 from riskpred.data.batch import Batch
 from riskpred.data.config import DataConfig
 from riskpred.data.examples import (
+    Counted,
     ExampleBuilder,
     ExampleIndex,
     PlannedBatch,
@@ -168,7 +169,7 @@ def shard_batch(batch: Batch, rank: int, world_size: int) -> Batch:
 
 
 def sharded_batches(builder: ExampleBuilder, index: ExampleIndex, plan: list[PlannedBatch], rank: int,
-                    world_size: int, prefetch: int = 0) -> Iterator[Batch]:
+                    world_size: int, prefetch: int = 0) -> Counted:
     """This rank's share of every planned global batch, built from its rows
     only (``prefetch`` of them ahead, as ``iterate_batches``); global batches
     of fewer than ``world_size`` examples are skipped."""
@@ -184,7 +185,7 @@ def sharded_batches(builder: ExampleBuilder, index: ExampleIndex, plan: list[Pla
 
 def iterate_shard(builder: ExampleBuilder, rank: int, world_size: int, batch_size: int = 256,
                   shuffle: bool = False, seed: int = 0, augment: bool = False, frequency_multiplier: bool = False,
-                  timestep_stride: int = 1, prefetch: int = 0) -> Iterator[Batch]:
+                  timestep_stride: int = 1, prefetch: int = 0) -> Counted:
     """``iterate_batches`` (same arguments, same global batches) for one rank."""
     index = strided(builder.index(None, None, frequency_multiplier), timestep_stride)
     plan = batch_plan(len(index), batch_size, shuffle, seed, augment, builder.config.augment_step_deg)
@@ -192,7 +193,7 @@ def iterate_shard(builder: ExampleBuilder, rank: int, world_size: int, batch_siz
 
 
 def training_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataConfig, builder: ExampleBuilder,
-                     **options) -> Iterator[Batch]:
+                     **options) -> Counted:
     """One epoch's training batches of ``node_type`` for this process: every
     batch of ``iterate_batches(scenes, node_type, config, builder=builder,
     **options)`` in a single process, this rank's share of each under torchrun

@@ -27,6 +27,7 @@ turn it on or off or change DIR (``check_resumable`` leaves it out).
 from __future__ import annotations
 
 import random
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -153,6 +154,7 @@ def train(
         log = ScalarLog.open(tensorboard_dir, model)
     last = found[0] if found else None
     model.train()
+    started = time.perf_counter()
     try:
         for epoch in range(start_epoch, cfg.epochs + 1):
             epoch_batches = batches(epoch) if callable(batches) else batches
@@ -160,7 +162,9 @@ def train(
                                         progress and writer_rank, f"epoch {epoch}"))
             last = epoch_file(checkpoint_dir, epoch)
             rng_by_rank = distributed.gather_objects(rng_state()) if dist_info else None
-            this_call = {"first_epoch": start_epoch, "last_epoch": epoch, **(provenance or {})}  # epochs so far
+            # the epochs so far, with their wall-clock seconds (batches built, steps taken, not the saving)
+            this_call = {"first_epoch": start_epoch, "last_epoch": epoch,
+                         "train_seconds": round(time.perf_counter() - started, 3), **(provenance or {})}
             if writer_rank:
                 save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank,
                                 segments + [this_call], data)
