@@ -10,9 +10,9 @@ from riskpred.report.results import RESULT_COLUMNS
 
 
 def test_verdict_signs():
-    assert verdict(-0.3, -0.1, improves=True) == "holds"
+    assert verdict(-0.3, -0.1, improves=True) == "supported"
     assert verdict(-0.3, -0.1, improves=False) == "contradicted"
-    assert verdict(0.1, 0.3, improves=False) == "holds"
+    assert verdict(0.1, 0.3, improves=False) == "supported"
     assert verdict(-0.1, 0.3, improves=True) == "not resolved"
     assert verdict(np.nan, np.nan, improves=True) == "not resolved"
 
@@ -36,7 +36,7 @@ def test_a_clear_improvement_holds_and_a_regression_is_contradicted():
     claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
     boot = BootstrapConfig(n_resamples=300)
     better = check_claims(build_paper_tables(_results(-0.2), bootstrap=boot), claim)
-    assert better.loc[0, "verdict"] == "holds" and better.loc[0, "examples"] == 400
+    assert better.loc[0, "verdict"] == "supported" and better.loc[0, "examples"] == 400
     assert np.isclose(better.loc[0, "difference"], -0.2, atol=0.01)
     worse = check_claims(build_paper_tables(_results(+0.2), bootstrap=boot), claim)
     assert worse.loc[0, "verdict"] == "contradicted"
@@ -51,6 +51,6 @@ def test_a_difference_inside_the_seed_spread_is_not_a_finding():
     results = pd.concat([results, extra], ignore_index=True)
     claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
     tables = build_paper_tables(results, bootstrap=BootstrapConfig(n_resamples=300))
-    out = check_claims(tables, claim, results=results)
+    out = check_claims(tables, claim)
     assert out.loc[0, "verdict"] == "within seed noise"
     assert np.isclose(out.loc[0, "baseline_seed_std"], 0.3 / np.sqrt(2), atol=0.01)

@@ -131,3 +131,27 @@ def test_errors_name_the_problem():
         build_table(known_results().drop(columns=["kde_nll"]), TABLE_SPECS[2])
     with pytest.raises(ValueError, match="baseline scheme"):
         build_table(known_results().query("scheme != 'baseline'"), TABLE_SPECS[0])
+
+
+def test_seed_spread_of_each_cell():
+    table = known_results()
+    second = table[table["scheme"] == "location_risk"].copy()
+    second["seed"] = 1
+    second["fde_ml"] += 0.2  # every example 0.2 worse in seed 1: cell means differ by 0.2
+    t1 = build_table(pd.concat([table, second], ignore_index=True), TABLE_SPECS[0],
+                     bootstrap=BootstrapConfig(n_resamples=50))
+    assert t1.seed_std.loc["location_risk", (3.0, "all")] == pytest.approx(0.2 / np.sqrt(2))
+    assert t1.seeds.loc["location_risk", (3.0, "all")] == 2 and t1.seeds.loc["baseline", (3.0, "all")] == 1
+    assert np.isnan(t1.seed_std.loc["baseline", (3.0, "all")])  # one seed: no spread
+    # seed 0 is 0.1 below the baseline in every cell, seed 1 0.1 above: their mean is the baseline's
+    mean = t1.values.loc["location_risk", (1.0, "all")]
+    assert f"{mean:.2f} ± 0.14 (n=8, 2 seeds)" in to_markdown(t1).replace("**", "")  # tied: bold
+    assert "± their standard deviation" in to_markdown(t1) and "±" in to_html(t1)
+
+
+def test_a_gzipped_result_table_reads_back_and_has_the_same_bytes_each_time(tmp_path):
+    table = known_results()
+    first = write_results(table, tmp_path / "a" / "per_example.csv.gz").read_bytes()
+    second = write_results(table, tmp_path / "b" / "per_example.csv.gz").read_bytes()
+    assert first[:2] == b"\x1f\x8b" and first == second  # gzip, no time stamp in its header
+    pd.testing.assert_frame_equal(read_results(tmp_path / "a" / "per_example.csv.gz"), table)

@@ -56,7 +56,7 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
         per_horizon = metrics["by_node_type"][node_type]
         assert set(per_horizon) == {"1s", "2s", "3s", "4s"}
         assert per_horizon["4s"]["fde_ml"] >= per_horizon["1s"]["fde_ml"] >= 0
-    table = pd.read_csv(out / "per_example.csv")
+    table = pd.read_csv(out / "per_example.csv.gz")
     assert set(RESULT_COLUMNS) <= set(table.columns) and set(STANDARD_COLUMNS) <= set(table.columns)
     vehicles, pedestrians = (table[table["node_type"] == nt] for nt in ("VEHICLE", "PEDESTRIAN"))
     assert pedestrians["off_road"].isna().all() and vehicles["off_road"].between(0, 1).all()
@@ -101,8 +101,8 @@ def test_train_most_likely_mode_is_a_switch(dataroot, tmp_path, monkeypatch):
     by_z = json.loads((tmp_path / "z" / "metrics.json").read_text())
     full = json.loads((tmp_path / "full" / "metrics.json").read_text())
     assert full["most_likely_mode"] == "full_dist_mode" and full["epoch_losses"] == by_z["epoch_losses"]
-    a = pd.read_csv(tmp_path / "z" / "per_example.csv")
-    b = pd.read_csv(tmp_path / "full" / "per_example.csv")
+    a = pd.read_csv(tmp_path / "z" / "per_example.csv.gz")
+    b = pd.read_csv(tmp_path / "full" / "per_example.csv.gz")
     assert (a["fde_cv"].to_numpy() == b["fde_cv"].to_numpy()).all()  # the same examples
     assert not (a["fde_ml"].to_numpy() == b["fde_ml"].to_numpy()).all()
     with pytest.raises(ValueError, match="most_likely_mode"):
@@ -141,7 +141,7 @@ def test_prediction_figure_of_a_run_draws_what_the_evaluation_scored(dataroot, t
     out = tmp_path / "run"
     assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--epochs", "1",
                      "--kde-samples", "10", "--out", str(out)]) == 0
-    table = pd.read_csv(out / "per_example.csv")
+    table = pd.read_csv(out / "per_example.csv.gz")
     picks = pick_examples(table)  # the fixture has no stationary vehicle and no risky location
     assert list(picks["case"]) == ["moving vehicle, low-risk location", "pedestrian, low-risk location"]
     risky = table.assign(location_weight=table["location_weight"].where(table["agent"] != picks["agent"][0], 9.0))

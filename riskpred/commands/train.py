@@ -25,7 +25,7 @@ def register(subparsers) -> None:
         description="Train on the train split of a nuScenes-format dataroot (the embedded sample city when "
                     "--dataroot is not given), evaluate on its test split, and write DIR/metrics.json "
                     "(loss per epoch; most-likely FDE, best-of-N and KDE NLL per horizon and agent type), "
-                    "DIR/per_example.csv and DIR/config.json. Launched by torchrun --nproc_per_node=N, "
+                    "DIR/per_example.csv.gz and DIR/config.json. Launched by torchrun --nproc_per_node=N, "
                     "the training runs data-parallel on N ranks (--batch-size is the global batch) and "
                     "rank 0 evaluates.")
     parser.add_argument("--dataroot", default=None, help="nuScenes-format dataroot (default: the sample city)")

@@ -26,7 +26,7 @@ from riskpred.experiments.data import load_scenes, run_data
 from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.figures import PredictedExample
-from riskpred.report.results import read_results
+from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import SliceConfig, location_category
 from riskpred.training.checkpoints import load_model
 
@@ -127,12 +127,12 @@ def run_predictions(run_dir: Path | str, cfg: ExperimentConfig, num_samples: int
                     cases: Mapping[str, tuple[str, bool]] = CASES) -> list[PredictedExample]:
     """``predict_examples`` for a run folder of ``run_experiment`` / ``riskpred
     train``: its newest checkpoint on the picks (``pick_examples``) of its
-    ``per_example.csv``, over the run's evaluation horizon, most-likely mode
+    result table, over the run's evaluation horizon, most-likely mode
     and seed, on the test split of the dataroot it was evaluated on
     (``run_data``)."""
     run_dir = Path(run_dir)
     model, _ = load_model(run_dir, device=cfg.device)
-    picks = pick_examples(read_results(run_dir / "per_example.csv"), cases=cases)
+    picks = pick_examples(read_results(run_dir / RESULT_FILE), cases=cases)
     root, version, test_split = run_data(run_dir)
     scenes, _ = load_scenes(root, version, test_split)
     return predict_examples(model, scenes, picks, cfg.eval_horizon, num_samples, cfg.most_likely_mode,

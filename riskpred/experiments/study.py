@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 import shutil
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from riskpred import paths
 from riskpred.data.config import DataConfig, nuscenes_config
-from riskpred.data.examples import ExampleBuilder, example_index, iterate_batches, strided
+from riskpred.data.examples import Counted, ExampleBuilder, example_index, iterate_batches, strided
 from riskpred.data.scenes import SceneArrays
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.data import ExperimentData, batch_metadata, experiment_heatmaps, load_experiment_data
@@ -24,7 +24,7 @@ from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
 from riskpred.paths import atomic_write_json
-from riskpred.report.results import RESULT_COLUMNS, column_means, write_results
+from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
 from riskpred.risk import RiskHeatmap, weight_batch
 from riskpred.training import distributed
 from riskpred.training.checkpoints import epoch_folder, load_model
@@ -38,15 +38,15 @@ def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentCon
     original trains one node type's loader after the other), weighted. Under
     torchrun each rank gets its share of the same global batches."""
 
-    def epoch_batches(epoch: int) -> Iterator:
-        for offset, node_type in enumerate(cfg.node_types):
-            batches = distributed.training_batches(
-                scenes, node_type, data_config, builders[node_type], batch_size=cfg.batch_size, shuffle=True,
-                seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
-                frequency_multiplier=cfg.frequency_multiplier, timestep_stride=cfg.train_stride,
-                prefetch=cfg.prefetch_batches)
-            for batch in batches:
-                yield weight_batch(batch, cfg.scheme, heatmaps)
+    def epoch_batches(epoch: int) -> Counted:
+        streams = [distributed.training_batches(
+            scenes, node_type, data_config, builders[node_type], batch_size=cfg.batch_size, shuffle=True,
+            seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
+            frequency_multiplier=cfg.frequency_multiplier, timestep_stride=cfg.train_stride,
+            prefetch=cfg.prefetch_batches) for offset, node_type in enumerate(cfg.node_types)]
+        # each stream builds (and prefetches) its batches only when the iteration reaches it
+        weighted = (weight_batch(batch, cfg.scheme, heatmaps) for batches in streams for batch in batches)
+        return Counted(weighted, sum(len(batches) for batches in streams))
 
     return epoch_batches
 
@@ -162,7 +162,7 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
                    train_split: str | None = None, test_split: str | None = None,
                    tensorboard_dir: Path | str | None = None) -> dict:
     """Train one scheme on the train split, evaluate on the test split, and
-    write ``per_example.csv``, ``metrics.json`` and ``config.json`` to ``out_dir``.
+    write the result table (``RESULT_FILE``), ``metrics.json`` and ``config.json`` to ``out_dir``.
     An existing run in ``out_dir`` is resumed, or with ``fresh`` discarded first
     (after the data are checked: a refused run leaves ``out_dir`` as it was)."""
     out_dir = Path(out_dir)
@@ -176,7 +176,7 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
                           tensorboard_dir=tensorboard_dir, commit=commit)
     model, _ = load_model(out_dir, device=cfg.device)
     table = evaluate(model, data.test_scenes, heatmaps, cfg, progress=progress)
-    write_results(table, out_dir / "per_example.csv")
+    write_results(table, out_dir / RESULT_FILE)
     metrics = summary_metrics(table)
     metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": cfg.most_likely_mode,
                     "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,

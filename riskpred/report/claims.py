@@ -4,14 +4,15 @@ Each claim names a table cell (table, scheme, horizon, slice) and the sign the
 paper reports for the scheme's difference to the baseline (lower is better
 for FDE and KDE NLL, so an improvement is a negative difference). The
 verdict comes from the paired-bootstrap interval of that difference:
-``holds`` when the interval lies on the claimed side of 0, ``contradicted``
+``supported`` when the interval lies on the claimed side of 0, ``contradicted``
 when it lies on the other side, ``not resolved`` when it contains 0.
 
 The bootstrap interval only knows the noise of drawing test examples, not
 that of training: a model trained with another seed differs too. When the
 baseline was trained with several seeds, a difference no larger than
 ``noise_factor`` times the standard deviation of the baseline's cell mean
-over its seeds is reported as ``within seed noise`` whatever its interval.
+over its seeds (the table's ``seed_std``) is reported as ``within seed
+noise`` whatever its interval.
 
 Given the paper's own tables (``riskpred.report.paper_reference``), each row
 also shows the paper's baseline, scheme value and difference in that cell, and
@@ -25,8 +26,7 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.paper_reference import paper_differences
-from riskpred.report.slices import SliceConfig, per_example, slice_masks
-from riskpred.report.tables import TABLE_SPECS, PaperTable
+from riskpred.report.tables import PaperTable
 from riskpred.risk.weights import WeightScheme
 
 BASELINE, LR, NS, LR_NS = (scheme.value for scheme in WeightScheme)
@@ -59,15 +59,13 @@ PAPER_CLAIMS = (
 
 
 def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPER_CLAIMS,
-                 results: pd.DataFrame | None = None, config: SliceConfig | None = None,
                  noise_factor: float = 2.0, paper: dict[str, pd.DataFrame] | None = None) -> pd.DataFrame:
     """One row per claim: the measured difference, its interval, the matched
-    example count, the baseline's seed spread in that cell (with ``results``
-    holding several baseline seeds) and the verdict. Claims whose cell is
-    absent are skipped. With ``paper`` (``paper_reference.paper_tables``), the
+    example count, the baseline's seed standard deviation in that cell (NaN
+    with one baseline seed) and the verdict. Claims whose cell is absent are
+    skipped. With ``paper`` (``paper_reference.paper_tables``), the
     columns ``paper_baseline``, ``paper_value`` and ``paper_difference`` give
     the paper's numbers in the claim's cell (NaN where the paper lacks it)."""
-    spread = baseline_seed_spread(results, claims, config) if results is not None else {}
     rows = []
     for claim in claims:
         table = tables.get(claim.table)
@@ -78,7 +76,7 @@ def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPE
         low = float(table.ci_low.loc[claim.scheme, column])
         high = float(table.ci_high.loc[claim.scheme, column])
         n = int(table.diff_counts.loc[claim.scheme, column])
-        seed_std = spread.get(claim, np.nan)
+        seed_std = float(table.seed_std.loc[table.baseline, column])
         result = verdict(low, high, claim.improves)
         if np.isfinite(seed_std) and abs(diff) <= noise_factor * seed_std:
             result = "within seed noise"
@@ -122,34 +120,11 @@ def paper_sign_agreement(paper: dict[str, pd.DataFrame], claims: tuple[Claim, ..
     return pd.DataFrame(rows)
 
 
-def baseline_seed_spread(results: pd.DataFrame, claims: tuple[Claim, ...] = PAPER_CLAIMS,
-                         config: SliceConfig | None = None) -> dict[Claim, float]:
-    """Standard deviation over the baseline's seeds of its mean in each
-    claim's cell (empty with fewer than two seeds)."""
-    config = config or SliceConfig()
-    base = results[results["scheme"] == config.baseline]
-    seeds = sorted(base["seed"].unique())
-    if len(seeds) < 2:
-        return {}
-    per_seed = base.assign(scheme=[f"seed{s}" for s in base["seed"]])  # one pseudo-scheme per seed
-    specs = {spec.key: spec for spec in TABLE_SPECS}
-    spread = {}
-    for claim in claims:
-        spec = specs[claim.table]
-        examples = per_example(per_seed, spec.metric, spec.node_type, claim.horizon_s)
-        mask = slice_masks(examples, spec.node_type, spec.kind, config).get(claim.slice)
-        if mask is None or not mask.any():
-            continue
-        means = [examples.loc[mask, f"seed{s}"].mean() for s in seeds]
-        spread[claim] = float(np.std(means, ddof=1))
-    return spread
-
-
 def verdict(low: float, high: float, improves: bool) -> str:
-    """holds / contradicted / not resolved, from a difference interval [low, high]."""
+    """supported / contradicted / not resolved, from a difference interval [low, high]."""
     if not (np.isfinite(low) and np.isfinite(high)):
         return "not resolved"
     better, worse = high < 0, low > 0
     if better or worse:
-        return "holds" if better == improves else "contradicted"
+        return "supported" if better == improves else "contradicted"
     return "not resolved"

@@ -1,8 +1,9 @@
 """The per-example result table: one row per (example, horizon).
 
 Everything in the paper's tables is a group-by over this table, so the model
-is run once and any slice is computed later. ``evaluate`` writes it (csv),
-``riskpred.report`` reads it.
+is run once and any slice is computed later. ``evaluate`` computes it, a run
+writes it as ``RESULT_FILE`` (gzipped csv: the study's full test splits make
+tens of MB of text) and ``riskpred.report`` reads it.
 
 Columns (units):
   scheme          weight scheme that trained the model (str)
@@ -37,7 +38,9 @@ from typing import Mapping
 
 import pandas as pd
 
-from riskpred.paths import atomic_write_text
+from riskpred.paths import atomic_write, atomic_write_text
+
+RESULT_FILE = "per_example.csv.gz"  # a run folder's result table
 
 RESULT_COLUMNS = (
     "scheme", "seed", "node_type", "scene", "t", "agent", "map_name", "x", "y",
@@ -66,8 +69,15 @@ def write_results(table: pd.DataFrame, path: str | Path) -> Path:
 
 
 def write_csv(table: pd.DataFrame, path: str | Path) -> Path:
-    """Any table as csv, atomically (a temp file in the same folder, then a rename)."""
-    return atomic_write_text(path, table.to_csv(index=False))
+    """Any table as csv, atomically (a temp file in the same folder, then a
+    rename); gzipped where ``path`` ends in ``.gz``, with no time stamp in the
+    gzip header, so the same table gives the same bytes."""
+    text = table.to_csv(index=False)
+    if str(path).endswith(".gz"):
+        import gzip
+
+        return atomic_write(path, lambda handle: handle.write(gzip.compress(text.encode(), mtime=0)))
+    return atomic_write_text(path, text)
 
 
 def column_means(table: pd.DataFrame, names: Mapping[str, str], count: str = "examples") -> dict:
@@ -80,15 +90,15 @@ def column_means(table: pd.DataFrame, names: Mapping[str, str], count: str = "ex
 
 
 def collect_results(results_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Every ``per_example.csv`` under ``results_dir`` (one per scheme and
-    seed) concatenated, and one row per run of its ``metrics.json``
+    """Every ``RESULT_FILE`` under ``results_dir`` (one per scheme and seed)
+    concatenated, and one row per run of its ``metrics.json``
     provenance (scheme, seed, data, splits, most-likely mode, samples)."""
     import json
 
     results_dir = Path(results_dir)
-    files = sorted(results_dir.rglob("per_example.csv"))
+    files = sorted(results_dir.rglob(RESULT_FILE))
     if not files:
-        raise FileNotFoundError(f"{results_dir}: no per_example.csv found; run the experiment notebook first")
+        raise FileNotFoundError(f"{results_dir}: no {RESULT_FILE} found; run the experiment notebook first")
     tables, runs = [], []
     for path in files:
         table = read_results(path)

@@ -1,8 +1,11 @@
 """Tables I-IV in the paper's layout, with example counts and paired-bootstrap differences.
 
 Each table: rows = schemes, columns = (horizon, slice). ``values`` holds the
-mean metric over the scheme's examples in the slice, ``counts`` the number of
-examples behind it, ``diff`` / ``ci_low`` / ``ci_high`` the mean paired
+mean metric over the scheme's examples in the slice (an example trained with
+several seeds counts once, with its mean over the seeds), ``counts`` the number
+of examples behind it, ``seed_std`` the standard deviation over the scheme's
+seeds of its per-seed cell mean (ddof 1; NaN with one seed) and ``seeds`` how
+many seeds that is, ``diff`` / ``ci_low`` / ``ci_high`` the mean paired
 difference to the baseline with its 95 % bootstrap interval, ``diff_counts``
 the number of matched examples. Lower is better for both metrics (FDE in m,
 KDE NLL in nats), so the best value per column is the smallest, compared at
@@ -50,6 +53,8 @@ class PaperTable:
     spec: TableSpec
     values: pd.DataFrame  # [schemes, (horizon_s, slice)]
     counts: pd.DataFrame  # same shape, examples behind each value
+    seed_std: pd.DataFrame  # same shape, std over seeds of the per-seed cell means (NaN with one seed)
+    seeds: pd.DataFrame  # same shape, seeds behind each value
     diff: pd.DataFrame  # [schemes other than baseline, (horizon_s, slice)]
     ci_low: pd.DataFrame
     ci_high: pd.DataFrame
@@ -70,15 +75,23 @@ def build_table(results: pd.DataFrame, spec: TableSpec, config: SliceConfig | No
     if config.baseline not in schemes:
         raise ValueError(f"Table {spec.key}: no rows of the baseline scheme {config.baseline!r}; have {schemes}")
     others = [s for s in schemes if s != config.baseline]
-    cells: dict[str, dict] = {k: {} for k in ("values", "counts", "diff", "low", "high", "n")}
+    per_seed, seed_columns = _one_column_per_seed(subset)
+    cells: dict[str, dict] = {k: {} for k in ("values", "counts", "std", "seeds", "diff", "low", "high", "n")}
     for horizon in config.horizons_s:
         examples = per_example(results, spec.metric, spec.node_type, horizon)
+        seeded = per_example(per_seed, spec.metric, spec.node_type, horizon)  # a column per (scheme, seed)
+        seeded_masks = slice_masks(seeded, spec.node_type, spec.kind, config)
         for name, mask in slice_masks(examples, spec.node_type, spec.kind, config).items():
             column = (horizon, name)
             part = examples[mask]
             values = {s: part[s].mean() if s in part else np.nan for s in schemes}
             counts = {s: int(part[s].notna().sum()) if s in part else 0 for s in schemes}
             cells["values"][column], cells["counts"][column] = values, counts
+            seed_means = {s: seeded.loc[seeded_masks[name], [c for c in seed_columns[s] if c in seeded]].mean().dropna()
+                          for s in schemes}
+            cells["std"][column] = {s: float(m.std(ddof=1)) if len(m) > 1 else np.nan
+                                    for s, m in seed_means.items()}
+            cells["seeds"][column] = {s: len(m) for s, m in seed_means.items()}
             for kind in ("diff", "low", "high", "n"):
                 cells[kind][column] = {}
             for s in others:
@@ -93,9 +106,20 @@ def build_table(results: pd.DataFrame, spec: TableSpec, config: SliceConfig | No
         out.index.name = "scheme"
         return out
 
-    return PaperTable(spec, frame("values", schemes), frame("counts", schemes, int), frame("diff", others),
-                      frame("low", others), frame("high", others), frame("n", others, int), config.baseline,
-                      bootstrap)
+    return PaperTable(spec, frame("values", schemes), frame("counts", schemes, int), frame("std", schemes),
+                      frame("seeds", schemes, int), frame("diff", others), frame("low", others),
+                      frame("high", others), frame("n", others, int), config.baseline, bootstrap)
+
+
+def _one_column_per_seed(results: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, list[str]]]:
+    """``results`` with each (scheme, seed) renamed to a scheme of its own, so
+    that ``per_example`` gives one column per seed, and the columns of each
+    original scheme."""
+    names = results["scheme"].astype(str) + "|seed" + results["seed"].astype(str)
+    columns: dict[str, list[str]] = {}
+    for scheme, name in sorted(set(zip(results["scheme"], names))):
+        columns.setdefault(scheme, []).append(name)
+    return results.assign(scheme=names), columns
 
 
 def build_paper_tables(results: pd.DataFrame, config: SliceConfig | None = None,
@@ -131,7 +155,11 @@ def _layout(table: PaperTable) -> tuple[list[str], list[str], list[list[str]], l
             text = _fmt(table.values.loc[scheme, col], d)
             if best.loc[scheme, col]:
                 text = f"**{text}**"
-            row.append(f"{text} (n={table.counts.loc[scheme, col]})")
+            std = table.seed_std.loc[scheme, col]
+            if np.isfinite(std):
+                text += f" ± {_fmt(std, d)}"
+            seeds = table.seeds.loc[scheme, col]
+            row.append(f"{text} (n={table.counts.loc[scheme, col]}" + (f", {seeds} seeds)" if seeds > 1 else ")"))
         value_rows.append(row)
     diff_rows = []
     for scheme in table.diff.index:
@@ -147,13 +175,20 @@ def _layout(table: PaperTable) -> tuple[list[str], list[str], list[list[str]], l
     return groups, slices, value_rows, diff_rows
 
 
+def _legend(table: PaperTable) -> str:
+    """What a value cell shows; the seed part only where some cell has several seeds."""
+    several = bool((table.seeds > 1).to_numpy().any())
+    return ("mean over seeds ± their standard deviation, n = examples per cell; best per column in bold"
+            if several else "n = examples per cell; best per column in bold")
+
+
 def to_markdown(table: PaperTable) -> str:
     """The table as markdown: values with counts (best in bold), then differences to the baseline."""
     groups, slices, value_rows, diff_rows = _layout(table)
     # a group header only on the first column of each horizon, as the paper prints it
     shown = [g if i == 0 or g != groups[i - 1] else "" for i, g in enumerate(groups)]
     conf = round(100 * table.bootstrap.confidence)
-    lines = [f"**Table {table.spec.key}.** {table.spec.caption} (n = examples per cell; best per column in bold)",
+    lines = [f"**Table {table.spec.key}.** {table.spec.caption} ({_legend(table)})",
              "", "| Model | " + " | ".join(shown) + " |", "|---" * (len(groups) + 1) + "|",
              "| | " + " | ".join(slices) + " |"]
     lines += ["| " + " | ".join(r) + " |" for r in value_rows]
@@ -190,7 +225,7 @@ def to_html(table: PaperTable) -> str:
         return "".join("<tr>" + "".join(_html_cell(c) for c in r) + "</tr>" for r in rows)
 
     out = (f"<table><caption>Table {table.spec.key}. {html.escape(table.spec.caption)} "
-           f"(n = examples per cell; best per column in bold)</caption><thead>{head}</thead>"
+           f"({html.escape(_legend(table))})</caption><thead>{head}</thead>"
            f"<tbody>{body(value_rows)}</tbody></table>")
     if diff_rows:
         out += (f"<table><caption>Difference to the baseline with its paired-bootstrap CI; * = CI excludes 0"

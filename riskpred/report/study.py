@@ -1,0 +1,106 @@
+"""Where the paper's study on the sample city stands: one row per planned run.
+
+The study (``results/city_study``, see its README) is every weight scheme
+trained with seeds 0, 1 and 2, one ``riskpred train`` folder per run:
+``<study_dir>/<scheme, + as _plus_>/seed<k>/``. Its runs take many CPU hours
+each and are committed epoch by epoch across sessions, so the results chapter
+first says which runs exist, how far each has trained and what its epochs
+cost, and reads its tables from the study only once every run is evaluated.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskpred.report.results import RESULT_FILE
+from riskpred.risk.weights import SCHEMES
+from riskpred.training.config import TrainConfig
+
+STUDY_SEEDS = (0, 1, 2)
+
+
+def run_folder(study_dir: str | Path, scheme: str, seed: int) -> Path:
+    """The folder of one run of the study (``+`` in a scheme name is ``_plus_``)."""
+    return Path(study_dir) / scheme.replace("+", "_plus_") / f"seed{seed}"
+
+
+def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
+                 seeds: tuple[int, ...] = STUDY_SEEDS) -> pd.DataFrame:
+    """One row per planned run (scheme, seed): ``epochs`` trained of
+    ``planned`` (the run's resolved config; NaN before it started),
+    ``evaluated`` (its ``metrics.json`` and result table exist),
+    ``train_hours`` the wall-clock hours of its epochs where they were
+    recorded, over ``timed_epochs`` of them (segments recorded before the
+    seconds were lack them), ``device`` / ``threads`` of its last segment,
+    and ``state`` in words."""
+    rows = []
+    for scheme in schemes:
+        for seed in seeds:
+            folder = run_folder(study_dir, scheme, seed)
+            log_path, config_path = folder / "checkpoints" / "train_log.json", folder / "checkpoints" / "config.json"
+            log = _read(log_path) if log_path.is_file() else {"epoch_losses": [], "segments": []}
+            planned = _read(config_path)["train"]["epochs"] if config_path.is_file() else np.nan
+            segments = log.get("segments", [])
+            timed = [s for s in segments if "train_seconds" in s]
+            epochs = len(log.get("epoch_losses", []))
+            evaluated = (folder / "metrics.json").is_file() and (folder / RESULT_FILE).is_file()
+            last = segments[-1] if segments else {}
+            rows.append({"scheme": scheme, "seed": seed, "epochs": epochs, "planned": planned,
+                         "evaluated": evaluated,
+                         "train_hours": sum(s["train_seconds"] for s in timed) / 3600 if timed else np.nan,
+                         "timed_epochs": sum(s["last_epoch"] - s["first_epoch"] + 1 for s in timed),
+                         "device": last.get("device", ""), "threads": last.get("torch_threads", np.nan),
+                         "state": _state(epochs, planned, evaluated)})
+    return pd.DataFrame(rows)
+
+
+def _read(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err}); expected what `riskpred train` writes") from None
+
+
+def _state(epochs: int, planned: float, evaluated: bool) -> str:
+    if evaluated:
+        return "evaluated"
+    if epochs == 0:
+        return "not started"
+    if np.isfinite(planned) and epochs >= planned:
+        return "trained, not yet evaluated"
+    return f"training: {epochs} of {planned:g} epochs"
+
+
+def study_complete(status: pd.DataFrame) -> bool:
+    """Whether every planned run of the study is evaluated."""
+    return bool(len(status)) and bool(status["evaluated"].all())
+
+
+def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str:
+    """One paragraph (markdown) saying how far the study is and what the
+    tables that follow it are: the study, or the book's own runs."""
+    done = int(status["evaluated"].sum())
+    trained, planned = int(status["epochs"].sum()), len(status) * _planned_epochs(status)
+    text = (f"The study in `{study_dir}`: {done} of {len(status)} runs evaluated, {trained} of {planned} "
+            "epochs trained.")
+    hours = status["train_hours"].sum(min_count=1)
+    timed = int(status["timed_epochs"].sum())
+    if timed:
+        text += f" The {timed} epochs whose time was recorded took {hours:.1f} h, {60 * hours / timed:.0f} min each."
+    if Path(results_dir) == Path(study_dir):
+        return text + " The tables and figures below are the study's."
+    reason = ("it is complete; pass `results_dir` set to it to read it" if study_complete(status)
+              else "they are read from the study once every run is evaluated")
+    return (text + f" The tables and figures below are from `{results_dir}`, the book's own short runs "
+            f"(a training demonstration, not the study): {reason}.")
+
+
+def _planned_epochs(status: pd.DataFrame) -> int:
+    """The study's epochs per run: those of its started runs (they agree), else the default schedule."""
+    planned = status["planned"].dropna().unique()
+    if len(planned) > 1:
+        raise ValueError(f"the study's runs plan different epochs: {sorted(planned)}; expected one schedule")
+    return int(planned[0]) if len(planned) else TrainConfig().epochs

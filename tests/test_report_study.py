@@ -1,0 +1,64 @@
+"""The study's status table: on synthetic run folders with known contents, and on the committed study."""
+import json
+
+import numpy as np
+import pytest
+
+from riskpred import paths
+from riskpred.report.results import RESULT_FILE
+from riskpred.report.study import run_folder, study_complete, study_status, study_summary
+from riskpred.training.checkpoints import load_checkpoint
+
+
+def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False):
+    folder = run_folder(study, scheme, seed)
+    (folder / "checkpoints").mkdir(parents=True)
+    segment = {"first_epoch": 1, "last_epoch": epochs, "device": "cpu", "torch_threads": 1}
+    if seconds is not None:
+        segment["train_seconds"] = seconds
+    log = {"epoch_losses": [{"VEHICLE": 1.0}] * epochs, "segments": [segment]}
+    (folder / "checkpoints" / "train_log.json").write_text(json.dumps(log))
+    (folder / "checkpoints" / "config.json").write_text(json.dumps({"train": {"epochs": planned}}))
+    if evaluated:
+        (folder / "metrics.json").write_text("{}")
+        (folder / RESULT_FILE).write_bytes(b"")
+
+
+def test_status_of_runs_in_every_state(tmp_path):
+    _run(tmp_path, "baseline", 0, 12, seconds=7200.0, evaluated=True)
+    _run(tmp_path, "baseline", 1, 12, seconds=3600.0)
+    _run(tmp_path, "location_risk+non_stationary", 2, 3)  # no seconds recorded
+    status = study_status(tmp_path).set_index(["scheme", "seed"])
+    assert len(status) == 12
+    assert status.loc[("baseline", 0), "state"] == "evaluated"
+    assert status.loc[("baseline", 1), "state"] == "trained, not yet evaluated"
+    assert status.loc[("location_risk+non_stationary", 2), "state"] == "training: 3 of 12 epochs"
+    assert status.loc[("non_stationary", 0), "state"] == "not started"
+    assert status.loc[("baseline", 0), "train_hours"] == pytest.approx(2.0)
+    assert np.isnan(status.loc[("location_risk+non_stationary", 2), "train_hours"])
+    assert status["timed_epochs"].sum() == 24 and not study_complete(status.reset_index())
+    text = study_summary(status.reset_index(), "study", "cache/quick")
+    assert "1 of 12 runs evaluated, 27 of 144 epochs trained" in text
+    assert "24 epochs whose time was recorded took 3.0 h, 8 min each" in text
+    assert "not the study" in text and "once every run is evaluated" in text
+    assert study_summary(status.reset_index(), "study", "study").endswith("are the study's.")
+
+
+def test_a_broken_train_log_is_named(tmp_path):
+    _run(tmp_path, "baseline", 0, 1)
+    (run_folder(tmp_path, "baseline", 0) / "checkpoints" / "train_log.json").write_text("{")
+    with pytest.raises(ValueError, match=r"train_log.json: not valid JSON"):
+        study_status(tmp_path)
+
+
+def test_the_committed_study_is_consistent():
+    """Each committed run's newest epoch file is the epoch its train log reaches, at the study's schedule."""
+    study = paths.resolve("results/city_study")
+    status = study_status(study)
+    started = status[status["epochs"] > 0]
+    assert len(started) >= 1
+    for row in started.itertuples():
+        files = sorted((run_folder(study, row.scheme, row.seed) / "checkpoints").glob("epoch_*.pt"))
+        assert [f.name for f in files] == [f"epoch_{row.epochs:04d}.pt"]  # only the newest is committed
+        state = load_checkpoint(files[0])
+        assert state["epoch"] == row.epochs and row.planned == 12 and state["config"]["train"]["seed"] == row.seed
