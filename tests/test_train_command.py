@@ -211,3 +211,30 @@ def test_a_runs_own_folder_is_no_change_of_the_tree(tmp_path):
     assert source_commit(tmp_path)["untracked_files"] == 1
     (tmp_path / "new_module.py").write_text("y = 2\n")
     assert source_commit(tmp_path, outputs=run)["untracked_files"] == 1
+
+
+def test_a_run_audited_on_every_other_batch_gives_its_committed_errors(dataroot, tmp_path, monkeypatch):
+    from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
+
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--scheme", "baseline",
+                     "--epochs", "1", "--kde-samples", "20", "--eval-batch-size", "2", "--out", str(out)]) == 0
+    paired = audit_run(out, batch_stride=2)
+    committed = pd.read_csv(out / "per_example.csv.gz")
+    assert 0 < len(paired) < len(committed)  # a subset: every other batch of each node type
+    for column in AUDITED_COLUMNS:
+        assert (paired[column] - paired[f"{column}_again"]).abs().max() <= 1e-5
+    # a table that is not this checkpoint's is told apart
+    committed.loc[committed["node_type"] == "VEHICLE", "fde_ml"] += 0.01
+    committed.to_csv(out / "per_example.csv.gz", index=False)
+    shifted = audit_run(out, batch_stride=2)
+    assert (shifted["fde_ml"] - shifted["fde_ml_again"]).abs().max() > 1e-3
+
+
+def test_an_experiment_config_read_back_from_its_dict_is_the_same_and_unknown_fields_are_refused():
+    cfg = ExperimentConfig(scheme="location_risk", seed=3, horizons_s=(1.0, 2.0), eval_batch_size=7)
+    again = ExperimentConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))  # lists where tuples were
+    assert again == cfg
+    with pytest.raises(ValueError, match=r"unknown fields \['epoch'\]"):
+        ExperimentConfig.from_dict({**cfg.to_dict(), "epoch": 3})

@@ -36,6 +36,8 @@ def register(subparsers) -> None:
     parser.add_argument("--batch-size", type=int, default=default["batch_size"])
     parser.add_argument("--kde-samples", type=int, default=default["kde_samples"],
                         help="samples per test example for KDE NLL")
+    parser.add_argument("--eval-batch-size", type=int, default=default["eval_batch_size"],
+                        help="test examples per evaluation batch (the sampled metrics' random stream depends on it)")
     parser.add_argument("--most-likely-mode", default=default["most_likely_mode"], choices=MOST_LIKELY_MODES,
                         help="the 'most likely' prediction: mode of the GMM of the most likely latent (the "
                              "nuScenes evaluation, the paper's; default) or mode of the full 25-latent mixture "
@@ -59,7 +61,7 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-POSITIVE_ARGUMENTS = ("epochs", "batch_size", "kde_samples", "train_stride", "eval_stride")
+POSITIVE_ARGUMENTS = ("epochs", "batch_size", "eval_batch_size", "kde_samples", "train_stride", "eval_stride")
 RUN_FILES = ("checkpoints", "heatmaps.npz", "metrics.json")  # what marks a folder as a run of this command
 
 
@@ -90,8 +92,8 @@ def run(args: argparse.Namespace) -> int:
     if args.dataroot:  # relative to the working directory, as --out and as riskpred preprocess reads it
         args.dataroot = os.path.abspath(args.dataroot)
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
-                           kde_samples=args.kde_samples, device=args.device, augment=not args.no_augment,
-                           frequency_multiplier=not args.no_frequency_multiplier, train_stride=args.train_stride,
+                           eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
+                           augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier, train_stride=args.train_stride,
                            eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode)
     out = Path(args.out)
     created = not out.exists()

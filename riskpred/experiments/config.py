@@ -57,6 +57,18 @@ class ExperimentConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @classmethod
+    def from_dict(cls, data: dict) -> "ExperimentConfig":
+        """The inverse of ``to_dict`` (a run's ``config.json`` holds it as "experiment"); unknown fields are refused."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"ExperimentConfig: unknown fields {unknown}; expected some of {sorted(known)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        if "model" in values:
+            values["model"] = ModelConfig.from_dict(data["model"])
+        return cls(**values)
+
 
 # ------------------------------------------------------------ ETH/UCY
 HISTORY_RULES = {"full_history": 7, "original_rule": 1}  # name -> min_history (steps before the current one)

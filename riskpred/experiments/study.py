@@ -91,10 +91,14 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
 
 # ----------------------------------------------------------------- evaluation
 def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap],
-             cfg: ExperimentConfig, data_config: DataConfig | None = None, progress: bool = True) -> pd.DataFrame:
+             cfg: ExperimentConfig, data_config: DataConfig | None = None, progress: bool = True,
+             batch_stride: int = 1) -> pd.DataFrame:
     """The per-example result table (``riskpred.results``): most-likely (mode
     of the most likely latent, then of its GMM: the nuScenes "most likely")
-    ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata."""
+    ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata.
+    ``batch_stride`` k > 1 evaluates only test batches 0, k, 2k, ... (an audit
+    of a committed run: their most-likely errors are those of the whole pass;
+    the sampled ones are not, the random stream being that of fewer batches)."""
     data_config = dataclasses.replace(data_config or nuscenes_config(), prediction_horizon=cfg.eval_horizon)
     generator = torch.Generator().manual_seed(cfg.seed + 7919)
     steps = [int(round(h / data_config.dt)) for h in cfg.horizons_s]
@@ -105,7 +109,7 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
         builder = ExampleBuilder(scenes, node_type, data_config)
         batches = iterate_batches(scenes, node_type, data_config, batch_size=cfg.eval_batch_size,
                                   min_future=cfg.eval_min_future, builder=builder, timestep_stride=cfg.eval_stride,
-                                  prefetch=cfg.prefetch_batches)
+                                  prefetch=cfg.prefetch_batches, batch_stride=batch_stride)
         for batch in tqdm(batches, desc=f"evaluate {node_type}", disable=not progress, leave=False):
             batch = batch.to(cfg.device)
             with seeded_draws(generator, cfg.device):
