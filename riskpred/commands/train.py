@@ -93,8 +93,9 @@ def run(args: argparse.Namespace) -> int:
         args.dataroot = os.path.abspath(args.dataroot)
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
                            eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
-                           augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier, train_stride=args.train_stride,
-                           eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode)
+                           augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
+                           train_stride=args.train_stride, eval_stride=args.eval_stride,
+                           most_likely_mode=args.most_likely_mode)
     out = Path(args.out)
     created = not out.exists()
     try:
