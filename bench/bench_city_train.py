@@ -14,7 +14,9 @@ Each code runs in its own process: the working tree, and ``--before REV``
 exported with ``git archive`` into a temporary folder (its package on
 ``PYTHONPATH``). The two alternate ``--repeats`` times; both read the same
 cached sample city (``RISKPRED_CACHE``, default ``cache/``). The table gives
-min / median / max per code and the ratio of the medians.
+min / median / max per code and the ratio of the medians, then a roofline
+line for this tree's step (``bench/roofline.py``: its matrix-product FLOPs,
+counted on one more batch, against the matmul peak each worker measured).
 
     .venv/bin/python bench/bench_city_train.py --before REV [--node-type VEHICLE] [--threads 1] \\
         [--batches 10] [--repeats 3]
@@ -33,6 +35,8 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "bench"))
+from roofline import counted_flops, matmul_gflops, roofline_line  # noqa: E402
 
 
 def worker(node_type: str, threads: int, batches: int) -> dict:
@@ -69,10 +73,12 @@ def worker(node_type: str, threads: int, batches: int) -> dict:
         train_step(model, batch, opts, scheds, train_cfg.grad_clip)
         examples += batch.size
     seconds = time.perf_counter() - start
-    return {"examples": examples, "seconds": seconds, "examples_per_s": examples / seconds}
+    flops = counted_flops(lambda: train_step(model, next(iter(stream)), opts, scheds, train_cfg.grad_clip))
+    return {"examples": examples, "seconds": seconds, "examples_per_s": examples / seconds,
+            "step_flops": flops, "step_s": seconds / batches, "peak_gflops": matmul_gflops()}
 
 
-def run_code(root: Path, args) -> float:
+def run_code(root: Path, args) -> dict:
     env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": str(args.threads),
            "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache"))}
     command = [sys.executable, "-W", "ignore", __file__, "--worker", "--node-type", args.node_type,
@@ -80,7 +86,7 @@ def run_code(root: Path, args) -> float:
     done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True)
     if done.returncode != 0:
         raise SystemExit(f"bench_city_train: the code in {root} failed:\n{done.stderr[-2000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])["examples_per_s"]
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def export_commit(rev: str, folder: Path) -> str:
@@ -110,11 +116,15 @@ def main() -> int:
     if not args.before:
         ap.error("--before REV is required")
     rates: dict[str, list[float]] = {"before": [], "this tree": []}
+    runs: list[dict] = []  # this tree's, for the roofline
     with tempfile.TemporaryDirectory() as tmp:
         commit = export_commit(args.before, Path(tmp))
         for repeat in range(args.repeats):
             for code, root in (("before", Path(tmp)), ("this tree", REPO)):
-                rates[code].append(run_code(root, args))
+                run = run_code(root, args)
+                rates[code].append(run["examples_per_s"])
+                if code == "this tree":
+                    runs.append(run)
                 print(f"repeat {repeat + 1}: {code} {rates[code][-1]:.1f} examples/s", flush=True)
     print(f"sample city, {args.node_type} training, batch 256, torch threads {args.threads}, {args.batches} batches "
           f"after 2 warm-up, {args.repeats} repeats; before = {commit[:12]}")
@@ -124,6 +134,8 @@ def main() -> int:
         print(f"| {code:10s} | {min(values):9.1f} | {statistics.median(values):11.1f} | {max(values):9.1f} |")
     ratio = statistics.median(rates["this tree"]) / statistics.median(rates["before"])
     print(f"speed-up of this tree (ratio of the medians): {ratio:.2f}x")
+    print(roofline_line(f"this tree's {args.node_type} training step", runs[0]["step_flops"],
+                        statistics.median(run["step_s"] for run in runs), max(run["peak_gflops"] for run in runs)))
     return 0
 
 

@@ -6,7 +6,11 @@ starts; each side is then timed on its own model code:
 
 * training: batch 256 from the shuffled, rotation-augmented zara1 train
   split, ``--batches`` optimisation steps after two warm-up steps (annealers,
-  loss, backward, gradient clipping by value, Adam) -- examples/s;
+  loss, backward, gradient clipping by value, Adam) -- examples/s; with a
+  roofline line for each code's step and the speed-up caps over the
+  original (its step's time over the floor of riskpred's, or its own,
+  matrix products at the measured matmul peak: a ratio no code doing those
+  products can exceed on the machine);
 * most-likely evaluation of every zara1 test agent with a full history (the
   mode of the full 25-latent mixture, each code's own grid search) -- s;
 * sampled evaluation of the same agents (with a roofline line for riskpred's,
@@ -34,7 +38,7 @@ environment/scene_graph.py); point ``RISKPRED_ORIGINAL_TRAJECTRON`` at it
 
     git clone -b eccv2020 https://github.com/StanfordASL/Trajectron-plus-plus original
     RISKPRED_ORIGINAL_TRAJECTRON=original/trajectron .venv/bin/python bench/bench_vs_original.py \\
-        [--threads 2] [--batches 20] [--repeats 3] [--eval-batches 0]
+        [--threads 2] [--batches 20] [--repeats 3] [--eval-batches 0] [--measures training most_likely sampled]
 
 Needs the public data (``riskpred fetch-data``): zara1 and the released zara1 weights.
 """
@@ -67,11 +71,12 @@ from riskpred.training.config import TrainConfig
 from riskpred.training.loop import make_optimizers, train_step
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from roofline import counted_flops, matmul_gflops, roofline_line  # noqa: E402
+from roofline import counted_flops, matmul_gflops, roofline_line, speedup_cap_line  # noqa: E402
 
 STEM = "zara1_attention_radius_3"
 HORIZON = 12  # steps of 0.4 s
 SAMPLES, BEST_OF = 2000, 20
+MEASURES = ("training", "most_likely", "sampled")
 
 
 def import_original(folder: str):
@@ -223,6 +228,8 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--eval-batches", type=int, default=0,
                     help="evaluate the first N test batches of 256 agents (0: the whole test split)")
+    ap.add_argument("--measures", nargs="+", choices=MEASURES, default=list(MEASURES),
+                    help="what to time (default: all three)")
     ap.add_argument("--original-sample-batch", type=int, default=32,
                     help="agents per batch of the original's sampled evaluation")
     args = ap.parse_args()
@@ -261,31 +268,34 @@ def main() -> int:
     train_inputs = [original_inputs(theirs, b) for b in train_batches]
     test_inputs = [original_inputs(theirs, b) for b in test_batches]
     small_inputs = [original_inputs(theirs, b) for b in small_batches]
-    results: dict[str, dict[str, list[float]]] = {k: {"original": [], "riskpred": []}
-                                                  for k in ("training", "most_likely", "sampled")}
+    results: dict[str, dict[str, list[float]]] = {k: {"original": [], "riskpred": []} for k in args.measures}
     def measure(key: str, code: str, value: float) -> None:
         results[key][code].append(value)
         print(f"{key} {code} {value:.2f}", flush=True)  # as it ends: the original's side takes minutes
 
     for _ in range(args.repeats):  # alternating, so a slow spell of the machine hits both
-        registrar.train(), ours.train()  # the original's modules live in its registrar
-        original_step = original_training(theirs, registrar, hyperparams)
-        measure("training", "original", training_rate(original_step, train_batches, train_inputs))
-        measure("training", "riskpred", training_rate(riskpred_training(ours), train_batches, train_inputs))
+        if "training" in args.measures:
+            registrar.train(), ours.train()  # the original's modules live in its registrar
+            original_step = original_training(theirs, registrar, hyperparams)
+            measure("training", "original", training_rate(original_step, train_batches, train_inputs))
+            measure("training", "riskpred", training_rate(riskpred_training(ours), train_batches, train_inputs))
         registrar.eval(), ours.eval()
-        measure("most_likely", "original", time_it(lambda: original_most_likely(theirs, test_inputs)))
-        measure("most_likely", "riskpred", time_it(lambda: riskpred_most_likely(ours, test_batches)))
-        measure("sampled", "original", time_it(
-            lambda: original_sampled(theirs, original.evaluation, small_batches, small_inputs)))
-        measure("sampled", "riskpred", time_it(lambda: riskpred_sampled(ours, test_batches)))
+        if "most_likely" in args.measures:
+            measure("most_likely", "original", time_it(lambda: original_most_likely(theirs, test_inputs)))
+            measure("most_likely", "riskpred", time_it(lambda: riskpred_most_likely(ours, test_batches)))
+        if "sampled" in args.measures:
+            measure("sampled", "original", time_it(
+                lambda: original_sampled(theirs, original.evaluation, small_batches, small_inputs)))
+            measure("sampled", "riskpred", time_it(lambda: riskpred_sampled(ours, test_batches)))
 
     print(f"zara1, released weights, torch threads {args.threads}, {args.repeats} repeats; training: "
           f"{args.batches} steps of batch 256 after 2 warm-up; evaluation: {agents} test agents "
           f"({len(test_batches)} batches), {SAMPLES} samples, best-of-{BEST_OF}")
     print(f"| {'measure':32s} | {'code':8s} | {'min':>9s} | {'median':>9s} | {'max':>9s} |")
     print(f"|{'-' * 34}|{'-' * 10}|{'-' * 11}|{'-' * 11}|{'-' * 11}|")
-    units = {"training": "training (examples/s)", "most_likely": "most-likely evaluation (s)",
-             "sampled": "sampled evaluation (s)"}
+    units = {key: label for key, label in (("training", "training (examples/s)"),
+                                           ("most_likely", "most-likely evaluation (s)"),
+                                           ("sampled", "sampled evaluation (s)")) if key in args.measures}
     ratios = {}
     for key, label in units.items():
         for code in ("original", "riskpred"):
@@ -295,9 +305,23 @@ def main() -> int:
         ratios[key] = med_r / med_o if key == "training" else med_o / med_r
     shown = ", ".join(f"{units[k].split(' (')[0]} {v:.1f}x" for k, v in ratios.items())
     print(f"speed-up of riskpred (ratio of the medians): {shown}")
-    flops = counted_flops(lambda: riskpred_sampled(ours, test_batches))
-    print(roofline_line("riskpred sampled evaluation", flops, statistics.median(results["sampled"]["riskpred"]),
-                        matmul_gflops()))
+    peak = matmul_gflops()
+    if "training" in args.measures:
+        # one step of batch 256 each, forward and backward (the timed steps' products, counted on the next batch)
+        batch, kwargs = train_batches[-1], train_inputs[-1]
+        registrar.train(), ours.train()
+        step_s = {code: batch.size / statistics.median(results["training"][code]) for code in ("original", "riskpred")}
+        flops = {"riskpred": counted_flops(lambda: riskpred_training(ours)(batch, kwargs)),
+                 "original": counted_flops(lambda: original_training(theirs, registrar, hyperparams)(batch, kwargs))}
+        print(roofline_line("riskpred training step", flops["riskpred"], step_s["riskpred"], peak))
+        print(roofline_line("original training step", flops["original"], step_s["original"], peak))
+        for code in ("riskpred", "original"):
+            print(speedup_cap_line(f"training over the original, {code}'s products", flops[code], step_s["original"],
+                                   peak))
+    if "sampled" in args.measures:
+        flops = counted_flops(lambda: riskpred_sampled(ours, test_batches))
+        print(roofline_line("riskpred sampled evaluation", flops, statistics.median(results["sampled"]["riskpred"]),
+                            peak))
     return 0
 
 

@@ -40,3 +40,14 @@ def roofline_line(label: str, flops: int, median_s: float, peak_gflops: float) -
     return (f"roofline, {label}: {flops / 1e9:.1f} GFLOP of matrix products, {flops / 1e9 / median_s:.1f} GFLOP/s "
             f"achieved (median {median_s:.2f} s); measured matmul peak {peak_gflops:.1f} GFLOP/s -> floor "
             f"{floor_s:.2f} s; median / floor = {median_s / floor_s:.2f}x")
+
+
+
+def speedup_cap_line(label: str, flops: int, peer_s: float, peak_gflops: float) -> str:
+    """The largest speed-up over a peer taking ``peer_s`` seconds for a unit of
+    work that a code doing ``flops`` of matrix products can reach on this
+    machine: the peer's time over the floor of those products."""
+    floor_s = flops / (peak_gflops * 1e9)
+    return (f"speed-up cap, {label}: {flops / 1e9:.1f} GFLOP of matrix products take at least {floor_s:.3f} s at the "
+            f"measured matmul peak {peak_gflops:.1f} GFLOP/s; the peer's median {peer_s:.3f} s / {floor_s:.3f} s = "
+            f"{peer_s / floor_s:.2f}x at most")
