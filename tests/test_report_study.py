@@ -2,11 +2,18 @@
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from riskpred import paths
 from riskpred.report.results import RESULT_FILE
-from riskpred.report.study import run_folder, study_complete, study_status, study_summary
+from riskpred.report.study import (
+    run_folder,
+    study_complete,
+    study_status,
+    study_summary,
+    study_versus_constant_velocity,
+)
 from riskpred.training.checkpoints import load_checkpoint
 
 
@@ -62,3 +69,18 @@ def test_the_committed_study_is_consistent():
         assert [f.name for f in files] == [f"epoch_{row.epochs:04d}.pt"]  # only the newest is committed
         state = load_checkpoint(files[0])
         assert state["epoch"] == row.epochs and row.planned == 12 and state["config"]["train"]["seed"] == row.seed
+
+
+def test_the_evaluated_runs_are_checked_against_constant_velocity(tmp_path):
+    _run(tmp_path, "baseline", 1, 12, evaluated=True)
+    _run(tmp_path, "baseline", 2, 4)  # training: not read
+    rows = [{"scheme": "baseline", "seed": 1, "node_type": "VEHICLE", "scene": "s", "t": t, "agent": "a",
+             "map_name": "m", "x": 0.0, "y": 0.0, "path_length": 5.0, "max_hist_speed": 3.0, "location_weight": 1.0,
+             "horizon_s": 3.0, "ade_ml": 0.5, "fde_ml": 1.0 + 0.01 * (t % 3), "kde_nll": 0.0, "ade_best": 0.4,
+             "fde_best": 0.8, "fde_cv": 2.0} for t in range(50)]
+    pd.DataFrame(rows).to_csv(run_folder(tmp_path, "baseline", 1) / RESULT_FILE, index=False)
+    frame = study_versus_constant_velocity(tmp_path, study_status(tmp_path))
+    assert frame[["scheme", "seed", "node_type", "examples", "verdict"]].values.tolist() == [
+        ["baseline", 1, "VEHICLE", 50, "beats"]]
+    none = study_versus_constant_velocity(tmp_path / "empty", study_status(tmp_path / "empty"))
+    assert none.empty and "verdict" in none.columns

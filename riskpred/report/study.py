@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from riskpred.report.results import RESULT_FILE
+from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_velocity
+from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.risk.weights import SCHEMES
 from riskpred.training.config import TrainConfig
 
@@ -96,6 +97,19 @@ def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str
               else "they are read from the study once every run is evaluated")
     return (text + f" The tables and figures below are from `{results_dir}`, the book's own short runs "
             f"(a training demonstration, not the study): {reason}.")
+
+
+def study_versus_constant_velocity(study_dir: str | Path, status: pd.DataFrame,
+                                   horizon_s: float = 3.0) -> pd.DataFrame:
+    """``report.constant_velocity.versus_constant_velocity`` of every
+    evaluated run of the study, one row per run and node type (none while no
+    run is evaluated): the first acceptance of the study is that its baseline
+    beats constant velocity on each seed."""
+    evaluated = status[status["evaluated"]]
+    if evaluated.empty:
+        return pd.DataFrame(columns=list(CV_COLUMNS))
+    tables = [read_results(run_folder(study_dir, row.scheme, row.seed) / RESULT_FILE) for row in evaluated.itertuples()]
+    return versus_constant_velocity(pd.concat(tables, ignore_index=True), horizon_s)
 
 
 def _planned_epochs(status: pd.DataFrame) -> int:

@@ -1,0 +1,55 @@
+"""Does a trained model beat constant velocity? The first thing to ask of a
+run before reading its risk slices: a most-likely prediction that does not
+beat extrapolating the current velocity has not learnt the motion, and the
+differences between weight schemes are then differences between poor models.
+
+The comparison is paired by example: the same (node type, scene, timestep,
+agent) rows of a result table (``riskpred.report.results``) hold the model's
+most-likely FDE (``fde_ml``) and the constant-velocity FDE from the same
+current state (``fde_cv``), so the per-example difference
+``fde_ml - fde_cv`` (m) carries no between-example noise. Its mean and a
+paired-bootstrap interval (``report.bootstrap``) give the verdict per run
+(scheme, seed) and node type: "beats" when the whole interval is below 0,
+"loses" when it is above 0, else "not resolved".
+"""
+from __future__ import annotations
+
+import pandas as pd
+
+from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
+
+CV_COLUMNS = ("scheme", "seed", "node_type", "examples", "fde_ml", "fde_cv", "difference", "low", "high", "verdict")
+
+
+def cv_verdict(low: float, high: float) -> str:
+    """The model against constant velocity from the interval of fde_ml - fde_cv (m)."""
+    if high < 0:
+        return "beats"
+    if low > 0:
+        return "loses"
+    return "not resolved"
+
+
+def versus_constant_velocity(table: pd.DataFrame, horizon_s: float = 3.0,
+                             config: BootstrapConfig | None = None) -> pd.DataFrame:
+    """One row per (scheme, seed, node type) of ``table`` at ``horizon_s``:
+    the examples, mean most-likely and constant-velocity FDE (m), the mean
+    paired difference with its bootstrap interval (m) and the verdict
+    (``CV_COLUMNS``). The bootstrap of each row is seeded by its own key, so a
+    row does not depend on which other runs the table holds."""
+    missing = [c for c in ("scheme", "seed", "node_type", "horizon_s", "fde_ml", "fde_cv") if c not in table.columns]
+    if missing:
+        raise ValueError(f"versus_constant_velocity: the result table lacks columns {missing}")
+    at = table[(table["horizon_s"] - horizon_s).abs() < 1e-9]
+    if at.empty:
+        horizons = sorted(float(h) for h in table["horizon_s"].unique())
+        raise ValueError(f"versus_constant_velocity: no rows at horizon {horizon_s} s; the table has {horizons}")
+    rows = []
+    for (scheme, seed, node_type), group in at.groupby(["scheme", "seed", "node_type"], sort=True):
+        result = paired_bootstrap(group["fde_ml"] - group["fde_cv"], config,
+                                  key=f"cv/{scheme}/{seed}/{node_type}/{horizon_s}")
+        rows.append({"scheme": scheme, "seed": int(seed), "node_type": node_type, "examples": result.n,
+                     "fde_ml": group["fde_ml"].mean(), "fde_cv": group["fde_cv"].mean(),
+                     "difference": result.mean, "low": result.low, "high": result.high,
+                     "verdict": cv_verdict(result.low, result.high)})
+    return pd.DataFrame(rows, columns=list(CV_COLUMNS))
