@@ -206,6 +206,10 @@ def test_prefetch_gives_the_same_batches():
     for a, b in zip(plain, ahead):
         torch.testing.assert_close(a.hist_st, b.hist_st)
         torch.testing.assert_close(a.rotation_deg, b.rotation_deg)
+    stream = iterate_batches([scene], "PEDESTRIAN", cfg, prefetch=2, **kwargs)  # an iterator: next takes one
+    first, rest = next(stream), list(stream)
+    assert len(rest) == announced - 1
+    torch.testing.assert_close(first.hist_st, plain[0].hist_st)
 
 
 def test_timestep_stride_keeps_every_kth_current_step():

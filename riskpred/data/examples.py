@@ -11,7 +11,7 @@ the original takes it from the non-augmented node).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Iterable, Iterator, Optional, Sequence
 
 import numpy as np
@@ -353,16 +353,23 @@ def batch_plan(num_examples: int, batch_size: int, shuffle: bool, seed: int, aug
 
 @dataclass
 class Counted:
-    """An iterable of a known number of items, iterated once: a progress bar
-    over it shows the total and the time left."""
+    """An iterator over a known number of items (a batch stream, consumed
+    once, as the generator it wraps): a progress bar over it shows the total
+    and the time left, and ``next`` takes one item, as of any iterator."""
     items: Iterable
     count: int
+    _iterator: Optional[Iterator] = field(default=None, init=False, repr=False)
 
     def __len__(self) -> int:
         return self.count
 
     def __iter__(self) -> Iterator:
-        return iter(self.items)
+        return self
+
+    def __next__(self):
+        if self._iterator is None:
+            self._iterator = iter(self.items)
+        return next(self._iterator)
 
 
 def prefetched(jobs: Sequence[Callable[[], Batch]], depth: int) -> Counted:
