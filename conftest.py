@@ -4,6 +4,12 @@ from __future__ import annotations
 
 import pytest
 
+from riskpred.numerics import pin_portable_numerics
+
+# before any test computes with torch, and inherited by every notebook kernel nbval
+# starts: the committed references hold on every AVX2 or AVX-512 CPU (riskpred.numerics)
+pin_portable_numerics()
+
 # Notebooks that read what an earlier one writes: the experiment runs (03) and the
 # chapters that read them (04 reads every run, 05 the first baseline), in this order.
 EXPERIMENT_CHAIN = ("03_", "04_", "05_")

@@ -5,6 +5,7 @@ import argparse
 from pathlib import Path
 
 from riskpred import book
+from riskpred.numerics import pin_portable_numerics
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,7 +27,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--force", action="store_true", help="re-execute notebooks even if unchanged")
     parser.add_argument("--reference", action="store_true",
                         help="write the executed notebooks as committed references (tests/nbval_reference): "
-                             "without the run's paths, times and state file")
+                             "without the run's paths, times and state file, executed with the CPU numerics "
+                             "that make them hold on any AVX2 or AVX-512 machine (riskpred.numerics)")
     parser.add_argument("--jobs", type=int, default=1,
                         help="notebooks executed at once, each once those it reads have finished (default 1)")
     parser.set_defaults(func=run)
@@ -43,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, name):
             extra[name] = getattr(args, name)
     out_dir = book.resolve_out_dir(args.out)
+    if args.reference:  # the references are compared on other CPUs: their kernels inherit these
+        pin_portable_numerics()
     try:
         book.preflight({**profile.parameters, **extra})
         summary = book.execute_book(profile, out_dir=out_dir, force=args.force, extra_parameters=extra,
