@@ -165,20 +165,18 @@ MIN_INTERACTIONS, MIN_NONEMPTY_BINS = 2_400, 250
 TOP5_SHARE, ABOVE_EDGE_SHARE = (0.20, 0.32), (0.04, 0.15)
 MIN_TEST_MOVING_VEHICLES, MIN_TEST_PEDESTRIANS_H = 300, 1_000
 MAX_EPOCH_VEHICLE_EXAMPLES = int(1.5 * 189_128)  # 1.5 x the city before issue 26
-MAX_BUILD_S = 180.0
 MIN_BRAKING_Z = 3.0  # H brakes more than L by more than chance at the test split's counts
 
 
-def test_location_risk_figures(tmp_path):
-    """A fresh build (timed) and riskpred's own heatmaps of its train split: interaction
+def test_location_risk_figures(summary):
+    """The city's build and riskpred's own heatmaps of its train split: interaction
     counts, coverage and concentration like the paper's nuScenes maps; enough moving test
     vehicles in every location category; more braking where the risk is high; a training
-    epoch not much dearer than before."""
+    epoch not much dearer than before. (Its build time is bench/bench_sample_city.py's.)"""
     from riskpred.experiments.split_figures import split_statistics
 
-    built = build_sample_city(tmp_path / "city", seed=0)
-    assert not built["reused"] and built["build_seconds"] <= MAX_BUILD_S, built["build_seconds"]
-    stats = split_statistics(built["dataroot"], built["version"], cache_root=tmp_path / "scenes")
+    built = summary  # the repository's seed-0 city at the default config (built here where make has not)
+    stats = split_statistics(built["dataroot"], built["version"])  # the content-keyed scene cache
     table = stats["heatmap_table"]
     assert set(table.index) == {"sumo-downtown", "sumo-arterial"}
     for name, row in table.iterrows():
