@@ -2,7 +2,8 @@
 its result table still agree?
 
 A committed run holds its last checkpoint, the configuration it was evaluated
-with (``config.json``, written with its result table), the heatmaps it weighted with, and its result table.
+with (``config.json``, written beside its result table), the heatmaps it
+weighted with, and its result table.
 ``audit_run`` evaluates the checkpoint again on every k-th test batch and
 pairs the recomputed most-likely errors and constant-velocity errors with the
 committed rows of the same examples, so a test can require them equal (within
