@@ -52,3 +52,4 @@ def test_the_verdict_needs_the_whole_interval_on_one_side():
     assert cv_verdict(-0.3, -0.01) == "beats"
     assert cv_verdict(0.01, 0.3) == "loses"
     assert cv_verdict(-0.3, 0.0) == "not resolved"
+    assert cv_verdict(float("nan"), float("nan")) == "not resolved"

@@ -48,3 +48,12 @@ def paired_bootstrap(diff, config: BootstrapConfig | None = None, key: str = "")
     alpha = 1.0 - config.confidence
     low, high = np.quantile(means, [alpha / 2, 1 - alpha / 2])
     return BootstrapResult(float(diff.mean()), float(low), float(high), n)
+
+
+def interval_side(low: float, high: float) -> int:
+    """Where a difference interval [low, high] lies: -1 wholly below 0, +1
+    wholly above, 0 when it holds 0 or is not finite (the verdicts of the claims
+    check and of the constant-velocity check both read it)."""
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return 0
+    return -1 if high < 0 else 1 if low > 0 else 0

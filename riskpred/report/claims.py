@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from riskpred.report.bootstrap import interval_side
 from riskpred.report.paper_reference import paper_differences
 from riskpred.report.tables import PaperTable
 from riskpred.risk.weights import WeightScheme
@@ -122,9 +123,7 @@ def paper_sign_agreement(paper: dict[str, pd.DataFrame], claims: tuple[Claim, ..
 
 def verdict(low: float, high: float, improves: bool) -> str:
     """supported / contradicted / not resolved, from a difference interval [low, high]."""
-    if not (np.isfinite(low) and np.isfinite(high)):
+    side = interval_side(low, high)
+    if side == 0:
         return "not resolved"
-    better, worse = high < 0, low > 0
-    if better or worse:
-        return "supported" if better == improves else "contradicted"
-    return "not resolved"
+    return "supported" if (side < 0) == improves else "contradicted"

@@ -16,18 +16,15 @@ from __future__ import annotations
 
 import pandas as pd
 
-from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
+from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_bootstrap
+from riskpred.report.slices import paired_difference
 
 CV_COLUMNS = ("scheme", "seed", "node_type", "examples", "fde_ml", "fde_cv", "difference", "low", "high", "verdict")
 
 
 def cv_verdict(low: float, high: float) -> str:
     """The model against constant velocity from the interval of fde_ml - fde_cv (m)."""
-    if high < 0:
-        return "beats"
-    if low > 0:
-        return "loses"
-    return "not resolved"
+    return {-1: "beats", 1: "loses", 0: "not resolved"}[interval_side(low, high)]
 
 
 def versus_constant_velocity(table: pd.DataFrame, horizon_s: float = 3.0,
@@ -46,7 +43,7 @@ def versus_constant_velocity(table: pd.DataFrame, horizon_s: float = 3.0,
         raise ValueError(f"versus_constant_velocity: no rows at horizon {horizon_s} s; the table has {horizons}")
     rows = []
     for (scheme, seed, node_type), group in at.groupby(["scheme", "seed", "node_type"], sort=True):
-        result = paired_bootstrap(group["fde_ml"] - group["fde_cv"], config,
+        result = paired_bootstrap(paired_difference(group, "fde_ml", "fde_cv"), config,
                                   key=f"cv/{scheme}/{seed}/{node_type}/{horizon_s}")
         rows.append({"scheme": scheme, "seed": int(seed), "node_type": node_type, "examples": result.n,
                      "fde_ml": group["fde_ml"].mean(), "fde_cv": group["fde_cv"].mean(),
