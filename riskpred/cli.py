@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "train",
     "import_weights",
     "evaluate",
+    "interim",
     "export_challenge",
     "score_challenge",
     "diagnose_latent",

@@ -238,3 +238,25 @@ def test_an_experiment_config_read_back_from_its_dict_is_the_same_and_unknown_fi
     assert again == cfg
     with pytest.raises(ValueError, match=r"unknown fields \['epoch'\]"):
         ExperimentConfig.from_dict({**cfg.to_dict(), "epoch": 3})
+
+
+def test_interim_check_of_a_run_reads_its_command_and_pairs_its_errors_with_constant_velocity(
+        dataroot, tmp_path, monkeypatch, capsys):
+    from riskpred.report.constant_velocity import versus_constant_velocity
+
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--scheme", "baseline",
+                     "--epochs", "1", "--kde-samples", "20", "--eval-batch-size", "2", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert cli.main(["interim", str(out), "--batch-stride", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "epoch 1 of 1 (epoch_0001.pt)" in printed and "--eval-batch-size 2" in printed
+    # on every batch, the interim check is the check of the run's own result table
+    expected = versus_constant_velocity(pd.read_csv(out / "per_example.csv.gz"))
+    for _, row in expected.iterrows():
+        line = next(line for line in printed.splitlines() if line.split()[:1] == [row["node_type"]])
+        assert line.split()[1:5] == [str(row["examples"]), f"{row['fde_ml']:.3f}", f"{row['fde_cv']:.3f}",
+                                     f"{row['difference']:.3f}"]
+    assert cli.main(["interim", str(tmp_path), "--batch-stride", "1"]) == 2
+    assert "no epoch_*.pt under checkpoints/" in capsys.readouterr().err

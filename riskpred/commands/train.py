@@ -81,8 +81,19 @@ def check_arguments(args: argparse.Namespace) -> None:
                          "--fresh would delete them")
 
 
-def run(args: argparse.Namespace) -> int:
+def experiment_config(args: argparse.Namespace):
+    """The ``ExperimentConfig`` of parsed ``riskpred train`` arguments (also
+    read back from a run's recorded command line by ``experiments.interim``)."""
     from riskpred.experiments.config import ExperimentConfig
+
+    return ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
+                            eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
+                            augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
+                            train_stride=args.train_stride, eval_stride=args.eval_stride,
+                            most_likely_mode=args.most_likely_mode)
+
+
+def run(args: argparse.Namespace) -> int:
     from riskpred.experiments.study import run_experiment
     from riskpred.training import distributed
 
@@ -91,11 +102,7 @@ def run(args: argparse.Namespace) -> int:
     check_tensorboard(args.tensorboard)
     if args.dataroot:  # relative to the working directory, as --out and as riskpred preprocess reads it
         args.dataroot = os.path.abspath(args.dataroot)
-    cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
-                           eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
-                           augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
-                           train_stride=args.train_stride, eval_stride=args.eval_stride,
-                           most_likely_mode=args.most_likely_mode)
+    cfg = experiment_config(args)
     out = Path(args.out)
     created = not out.exists()
     try:

@@ -1,0 +1,58 @@
+"""``riskpred interim``: how a run of ``riskpred train`` does so far against
+constant velocity (``riskpred.experiments.interim``)."""
+from __future__ import annotations
+
+import argparse
+import shlex
+
+from riskpred.commands import add_device_arguments, apply_threads, check_device
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "interim", help="a run's newest epoch against constant velocity, on every k-th test batch",
+        description="Evaluate the newest epoch file of a riskpred train run (finished or still training) on "
+                    "test batches 0, k, 2k, ... of each node type, with the evaluation settings of the command "
+                    "that trained it, and print per node type the mean most-likely and constant-velocity FDE at "
+                    "a horizon, their mean paired difference with its 95 %% bootstrap interval, and whether the "
+                    "run beats constant velocity. Writes nothing.")
+    parser.add_argument("run", help="run folder of riskpred train (its --out)")
+    parser.add_argument("--batch-stride", type=int, default=10, help="evaluate every k-th test batch (default 10)")
+    parser.add_argument("--horizon", type=float, default=3.0, help="horizon in seconds (default 3)")
+    add_device_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def recorded_train_arguments(command: str) -> argparse.Namespace:
+    """The parsed arguments of a recorded ``riskpred train ...`` command line."""
+    from riskpred.cli import build_parser
+
+    argv = shlex.split(command)
+    if argv[:2] != ["riskpred", "train"]:
+        raise ValueError(f"expected a recorded 'riskpred train' command line, got {command!r}")
+    return build_parser().parse_args(argv[1:])
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from riskpred.commands.train import experiment_config
+    from riskpred.experiments.data import load_experiment_data
+    from riskpred.experiments.interim import interim_check, newest_epoch
+
+    check_device(args.device)
+    apply_threads(args.threads)
+    if args.batch_stride < 1:
+        raise ValueError(f"--batch-stride: expected >= 1, got {args.batch_stride}")
+    newest = newest_epoch(args.run)
+    trained = recorded_train_arguments(newest.command)
+    cfg = dataclasses.replace(experiment_config(trained), device=args.device)
+    data = load_experiment_data(trained.dataroot, trained.version, train_split=trained.train_split,
+                                test_split=trained.test_split)
+    rows = interim_check(args.run, newest.epoch, cfg, data, args.batch_stride, args.horizon, progress=True)
+    print(f"{args.run}: epoch {newest.epoch} of {cfg.epochs} ({newest.path.name}), trained by: {newest.command}")
+    batches = "every test batch" if args.batch_stride == 1 else f"test batches 0, {args.batch_stride}, ..."
+    print(f"{batches}, most-likely ({cfg.most_likely_mode}) against constant velocity, "
+          f"FDE @{args.horizon:g} s (m):")
+    print(rows.drop(columns=["scheme", "seed"]).to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    return 0

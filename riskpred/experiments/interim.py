@@ -1,0 +1,69 @@
+"""How far has a run of ``riskpred train`` got? Its newest epoch file against
+constant velocity, before the run is finished.
+
+A run of the study trains for hours, and the first question of its result,
+does the model beat constant velocity (``report.constant_velocity``), need not
+wait for the last epoch and the 2000-sample evaluation. ``interim_check``
+runs the newest epoch file on test batches 0, k, 2k, ... of each node type
+(``evaluate``'s ``batch_stride``: the same batches, and so the same most-likely
+errors, as the full evaluation's) and pairs its most-likely FDE with constant
+velocity's. The evaluation settings are the run's own: ``riskpred interim``
+reads them back from the command line recorded in the epoch file's training
+segments. Nothing is written: the run folder stays the run's.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from riskpred.experiments.config import ExperimentConfig
+from riskpred.experiments.data import ExperimentData
+from riskpred.experiments.study import evaluate
+from riskpred.report.constant_velocity import versus_constant_velocity
+from riskpred.risk import load_heatmaps
+from riskpred.training.checkpoints import checkpoint_segments, epoch_files, epoch_folder, load_checkpoint, load_model
+
+
+@dataclass(frozen=True)
+class NewestEpoch:
+    """The newest epoch file of a run and the command line that trained it."""
+
+    path: Path
+    epoch: int  # epochs trained
+    command: str
+
+
+def newest_epoch(run_dir: str | Path) -> NewestEpoch:
+    """The newest epoch file of a ``riskpred train`` run folder (finished or not)."""
+    run_dir = Path(run_dir)
+    found = epoch_files(epoch_folder(run_dir / "checkpoints"))
+    if not found:
+        raise FileNotFoundError(f"{run_dir}: no epoch_*.pt under checkpoints/; expected a riskpred train run "
+                                "that has finished an epoch")
+    state = load_checkpoint(found[-1], map_location="cpu")
+    command = checkpoint_segments(state)[-1].get("command")
+    if not command:
+        raise ValueError(f"{found[-1]}: records no training command; expected an epoch file of riskpred train")
+    return NewestEpoch(found[-1], int(state["epoch"]), command)
+
+
+def interim_check(run_dir: str | Path, epoch: int, cfg: ExperimentConfig, data: ExperimentData,
+                  batch_stride: int, horizon_s: float = 3.0, progress: bool = False) -> pd.DataFrame:
+    """Epoch ``epoch`` of ``run_dir`` against constant velocity at
+    ``horizon_s`` on every ``batch_stride``-th test batch of ``data``:
+    ``report.constant_velocity.CV_COLUMNS`` rows, one per node type. ``cfg``
+    is the run's experiment configuration (its device may differ)."""
+    if batch_stride < 1:
+        raise ValueError(f"batch_stride: expected >= 1, got {batch_stride}")
+    run_dir = Path(run_dir)
+    heatmap_path = run_dir / "heatmaps.npz"
+    if not heatmap_path.is_file():
+        raise FileNotFoundError(f"{heatmap_path}: missing; expected the folder of a riskpred train run")
+    model, _ = load_model(run_dir, epoch=epoch, device=cfg.device)
+    cfg = dataclasses.replace(cfg, kde_samples=cfg.best_of)  # the fewest samples evaluate accepts; not compared
+    table = evaluate(model, data.test_scenes, load_heatmaps(heatmap_path), cfg, progress=progress,
+                     batch_stride=batch_stride)
+    return versus_constant_velocity(table, horizon_s)
