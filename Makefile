@@ -13,6 +13,8 @@ NBVAL   := tests/nbval_reference
 # make test: notebooks papermill runs at once, then pytest-xdist workers (the notebooks
 # run in one, the unit tests in the others)
 TEST_WORKERS ?= 2
+# make book: notebooks executed at once (the quick profile gives each kernel one torch thread)
+BOOK_JOBS ?= 2
 
 .PHONY: venv sample fetch notebooks book test nbval-reference clean
 
@@ -33,7 +35,7 @@ fetch: venv
 	$(BIN)/riskpred fetch-data --offline-ok
 
 notebooks: sample fetch
-	$(BIN)/riskpred book --profile $(PROFILE)
+	$(BIN)/riskpred book --profile $(PROFILE) --jobs $(BOOK_JOBS)
 
 book: notebooks
 	$(BIN)/jupyter-book build book/ -W --keep-going
