@@ -11,7 +11,7 @@ parameters:
   city_seed: 0                            # sample-city seed
   device: cpu                             # torch device
   torch_threads: 1                        # two notebooks share the two cores (make book --jobs 2)
-  epochs: 3                               # training epochs per run
+  epochs: 2                               # training epochs per run
   frequency_multiplier: false   # no repeated curvy tracks (they multiply vehicle examples ~8x)
   train_stride: 10              # train on every 10th timestep's examples (the book within 15 minutes)
   eval_stride: 4                # evaluate the test examples of every 4th timestep
@@ -23,4 +23,5 @@ notebooks:                              # per-notebook overrides
   05_released_models:
     eval_stride: 12                 # the four released models on every 12th test timestep (the book within 15 minutes)
     kde_samples: 50
+    eth_ucy_scenes: [eth, hotel, zara1, zara2]  # univ (24,334 agents) would take half the chapter; the city and paper profiles evaluate all five
     bootstrap_resamples: 500

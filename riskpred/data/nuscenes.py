@@ -67,20 +67,49 @@ def _find_corrupt_table(tables: Path) -> Optional[str]:
     return None
 
 
+def dataroot_fingerprint(dataroot: Path, version: str) -> str:
+    """Size and modification time of every table, split list and map
+    expansion file: part of the scene-cache key, so that a rebuilt or
+    changed dataroot is never served stale scene arrays."""
+    import hashlib
+
+    root = Path(dataroot)
+    files = sorted((root / version).glob("*.json")) + sorted((root / "maps" / "expansion").glob("*.json"))
+    digest = hashlib.sha256()
+    for path in files:
+        stat = path.stat()
+        digest.update(f"{path.relative_to(root)}:{stat.st_size}:{stat.st_mtime_ns};".encode())
+    return digest.hexdigest()[:16]
+
+
+# the last dataroot opened, keyed by (dataroot, version, fingerprint): exporting and scoring a
+# challenge split open the same tables up to four times in one process, seconds of JSON each
+_OPENED: dict[tuple[str, str, str], object] = {}
+
+
 def open_nuscenes(dataroot: str | Path, version: str):
-    """``NuScenes(version, dataroot)`` with input errors turned into one-line messages."""
+    """``NuScenes(version, dataroot)`` with input errors turned into one-line
+    messages. The devkit object is read only here, so the last one opened is
+    kept and served again while the dataroot's files are unchanged
+    (``dataroot_fingerprint``)."""
     from nuscenes.nuscenes import NuScenes
 
     tables = check_dataroot(dataroot, version)
+    key = (str(Path(dataroot).resolve()), version, dataroot_fingerprint(Path(dataroot), version))
+    if key in _OPENED:
+        return _OPENED[key]
     try:
         with contextlib.redirect_stdout(io.StringIO()):
-            return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
+            opened = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
     except (json.JSONDecodeError, AttributeError, TypeError) as error:
         raise ValueError(_find_corrupt_table(tables) or f"{tables}: tables not readable ({error})") from None
     except (KeyError, IndexError, AssertionError, Exception) as error:
         detail = _find_corrupt_table(tables)
         raise ValueError(detail or f"{tables}: inconsistent nuScenes tables "
                                    f"({type(error).__name__}: {error})") from None
+    _OPENED.clear()
+    _OPENED[key] = opened
+    return opened
 
 
 def load_map(dataroot: str | Path, location: str):

@@ -20,6 +20,7 @@ import pandas as pd
 from riskpred import paths
 from riskpred.data.cache import cached_scene_set
 from riskpred.data.config import DataConfig, nuscenes_config
+from riskpred.data.nuscenes import dataroot_fingerprint
 from riskpred.data.scenes import SceneArrays
 from riskpred.notices import describe, warn
 from riskpred.risk import HeatmapConfig, RiskHeatmap, build_heatmap, location_weights
@@ -60,21 +61,6 @@ def load_scenes(dataroot: Path, version: str, split: str, config: DataConfig | N
         lambda: load_nuscenes(dataroot, version, split, config, progress=progress),
     )
     return scenes, report
-
-
-def dataroot_fingerprint(dataroot: Path, version: str) -> str:
-    """Size and modification time of every table, split list and map
-    expansion file: part of the scene-cache key, so that a rebuilt or
-    changed dataroot is never served stale scene arrays."""
-    import hashlib
-
-    root = Path(dataroot)
-    files = sorted((root / version).glob("*.json")) + sorted((root / "maps" / "expansion").glob("*.json"))
-    digest = hashlib.sha256()
-    for path in files:
-        stat = path.stat()
-        digest.update(f"{path.relative_to(root)}:{stat.st_size}:{stat.st_mtime_ns};".encode())
-    return digest.hexdigest()[:16]
 
 
 def experiment_splits(dataroot: Path, version: str) -> tuple[str, str]:
