@@ -260,3 +260,5 @@ def test_interim_check_of_a_run_reads_its_command_and_pairs_its_errors_with_cons
                                      f"{row['difference']:.3f}"]
     assert cli.main(["interim", str(tmp_path), "--batch-stride", "1"]) == 2
     assert "no epoch_*.pt under checkpoints/" in capsys.readouterr().err
+    assert cli.main(["interim", str(out), "--batch-stride", "0"]) == 2
+    assert "(--batch-stride): expected >= 1, got 0" in capsys.readouterr().err

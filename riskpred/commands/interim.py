@@ -42,8 +42,6 @@ def run(args: argparse.Namespace) -> int:
 
     check_device(args.device)
     apply_threads(args.threads)
-    if args.batch_stride < 1:
-        raise ValueError(f"--batch-stride: expected >= 1, got {args.batch_stride}")
     newest = newest_epoch(args.run)
     trained = recorded_train_arguments(newest.command)
     cfg = dataclasses.replace(experiment_config(trained), device=args.device)

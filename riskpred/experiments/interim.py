@@ -57,7 +57,7 @@ def interim_check(run_dir: str | Path, epoch: int, cfg: ExperimentConfig, data: 
     ``report.constant_velocity.CV_COLUMNS`` rows, one per node type. ``cfg``
     is the run's experiment configuration (its device may differ)."""
     if batch_stride < 1:
-        raise ValueError(f"batch_stride: expected >= 1, got {batch_stride}")
+        raise ValueError(f"batch stride (--batch-stride): expected >= 1, got {batch_stride}")
     run_dir = Path(run_dir)
     heatmap_path = run_dir / "heatmaps.npz"
     if not heatmap_path.is_file():
