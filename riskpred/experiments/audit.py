@@ -29,6 +29,13 @@ from riskpred.training.checkpoints import load_model
 AUDITED_COLUMNS = ("ade_ml", "fde_ml", "fde_cv")  # m; deterministic given the checkpoint
 
 
+def most_likely_only(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with the fewest samples ``evaluate`` accepts (best-of-N's N):
+    for re-evaluations that read only the deterministic most-likely and
+    constant-velocity errors, not the sampled metrics."""
+    return dataclasses.replace(cfg, kde_samples=cfg.best_of)
+
+
 def run_config(run_dir: str | Path) -> ExperimentConfig:
     """The experiment configuration a run folder was trained and evaluated with."""
     path = Path(run_dir) / "config.json"
@@ -45,7 +52,7 @@ def audit_run(run_dir: str | Path, batch_stride: int, device: str = "cpu", progr
     value (``<column>``) beside the recomputed one (``<column>_again``)."""
     run_dir = Path(run_dir)
     cfg = dataclasses.replace(run_config(run_dir), device=device)
-    cfg = dataclasses.replace(cfg, kde_samples=cfg.best_of)  # the fewest samples evaluate accepts; not audited
+    cfg = most_likely_only(cfg)
     root, version, test_split = run_data(run_dir)
     scenes, _ = load_scenes(root, version, test_split)
     model, _ = load_model(run_dir, device=device)

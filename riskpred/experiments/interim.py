@@ -13,12 +13,12 @@ segments. Nothing is written: the run folder stays the run's.
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 
+from riskpred.experiments.audit import most_likely_only
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.data import ExperimentData
 from riskpred.experiments.study import evaluate
@@ -63,7 +63,7 @@ def interim_check(run_dir: str | Path, epoch: int, cfg: ExperimentConfig, data: 
     if not heatmap_path.is_file():
         raise FileNotFoundError(f"{heatmap_path}: missing; expected the folder of a riskpred train run")
     model, _ = load_model(run_dir, epoch=epoch, device=cfg.device)
-    cfg = dataclasses.replace(cfg, kde_samples=cfg.best_of)  # the fewest samples evaluate accepts; not compared
+    cfg = most_likely_only(cfg)
     table = evaluate(model, data.test_scenes, load_heatmaps(heatmap_path), cfg, progress=progress,
                      batch_stride=batch_stride)
     return versus_constant_velocity(table, horizon_s)
