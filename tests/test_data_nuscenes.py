@@ -1,6 +1,7 @@
 """nuScenes-format dataroot -> scenes: each Trajectron++ rule pinned on a hand-made fixture."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -226,6 +227,30 @@ def test_scene_npz_roundtrip(loaded, tmp_path):
     np.testing.assert_array_equal(back.state, s.state)
     np.testing.assert_array_equal(back.map_vehicle, s.map_vehicle)
     assert back.name == s.name and back.map_name == "tiny-town" and list(back.agent_id) == list(s.agent_id)
+
+
+def test_scene_npz_packs_binary_rasters_and_keeps_others(loaded, tmp_path):
+    """0/255 rasters travel as packed bits and unpack to the same uint8
+    array; a raster with other values is stored as it is; a file written
+    unpacked reads back the same."""
+    s = loaded[0]["scene-9001"]
+    assert s.map_vehicle is not None and set(np.unique(s.map_vehicle)) == {0, 255}
+    save_scene(s, tmp_path / "packed.npz")
+    with np.load(tmp_path / "packed.npz") as npz:
+        assert "map_vehicle_bits" in npz.files and "map_vehicle" not in npz.files
+    back = load_scene(tmp_path / "packed.npz")
+    assert back.map_vehicle.dtype == np.uint8
+    np.testing.assert_array_equal(back.map_vehicle, s.map_vehicle)
+    np.testing.assert_array_equal(back.map_pedestrian, s.map_pedestrian)
+
+    save_scene(s, tmp_path / "plain.npz", pack_maps=False)
+    np.testing.assert_array_equal(load_scene(tmp_path / "plain.npz").map_vehicle, s.map_vehicle)
+
+    grey = dataclasses.replace(s, map_vehicle=(s.map_vehicle // 2).astype(np.uint8))  # values 0 and 127
+    save_scene(grey, tmp_path / "grey.npz")
+    with np.load(tmp_path / "grey.npz") as npz:
+        assert "map_vehicle" in npz.files and "map_vehicle_bits" not in npz.files
+    np.testing.assert_array_equal(load_scene(tmp_path / "grey.npz").map_vehicle, grey.map_vehicle)
 
 
 # ---------------------------------------------------------------- bad input

@@ -17,7 +17,7 @@ import numpy as np
 from riskpred.notices import describe
 from riskpred.paths import atomic_write
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: 0/255 map rasters stored as packed bits (``<field>_bits`` + ``<field>_shape``)
 
 # risk_role values
 ROLE_OTHER, ROLE_MOVING_VEHICLE, ROLE_VRU = 0, 1, 2
@@ -63,19 +63,41 @@ _SCALARS = ("name", "map_name", "dt", "map_resolution")
 _OPTIONAL = ("map_vehicle", "map_pedestrian")
 
 
-def save_scene(scene: SceneArrays, path: str | os.PathLike) -> None:
-    """Write ``scene`` as a compressed npz (no pickles), atomically (temp file, then rename)."""
+def save_scene(scene: SceneArrays, path: str | os.PathLike, pack_maps: bool = True) -> None:
+    """Write ``scene`` as a compressed npz (no pickles), atomically (temp file, then rename).
+
+    A map raster whose values are all 0 or 255 (every raster the nuScenes
+    path makes: devkit masks times 255) is stored as its packed bits when
+    ``pack_maps``: one bit per pixel instead of one byte, which reads back
+    about 2.5x faster than the zlib-compressed bytes (``bench/bench_scene_cache.py``)
+    and unpacks to the same array. Any other raster is stored as it is."""
     path = Path(path)
     arrays = {"schema_version": np.array(SCHEMA_VERSION)}
     for f in fields(scene):
         value = getattr(scene, f.name)
         if f.name in _SCALARS:
             arrays[f.name] = np.array(value)
+        elif f.name in _OPTIONAL and value is not None and pack_maps and _is_binary_raster(value):
+            arrays[f"{f.name}_bits"] = np.packbits(value != 0, axis=None)
+            arrays[f"{f.name}_shape"] = np.array(value.shape, np.int64)
         elif value is not None:
             arrays[f.name] = np.asarray(value)
     if arrays["agent_id"].dtype == object:
         arrays["agent_id"] = arrays["agent_id"].astype(str)
     atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))  # map rasters shrink ~50x
+
+
+def _is_binary_raster(raster: np.ndarray) -> bool:
+    """Whether ``raster`` is uint8 with every value 0 or 255 (lossless as bits)."""
+    return raster.dtype == np.uint8 and not np.any((raster != 0) & (raster != 255))
+
+
+def _unpack_raster(bits: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """The uint8 0/255 raster of ``shape`` whose pixels ``save_scene`` packed into ``bits``."""
+    shape = tuple(int(n) for n in shape)
+    raster = np.unpackbits(bits, count=int(np.prod(shape))).reshape(shape)
+    raster *= 255
+    return raster
 
 
 def load_scene(path: str | os.PathLike) -> SceneArrays:
@@ -91,6 +113,11 @@ def load_scene(path: str | os.PathLike) -> SceneArrays:
     if version != SCHEMA_VERSION:
         raise ValueError(f"{path}: scene schema version {version}, expected {SCHEMA_VERSION}; re-run preprocess")
     kwargs = {}
+    for name in _OPTIONAL:
+        if f"{name}_bits" in data:
+            if f"{name}_shape" not in data:
+                raise ValueError(f"{path}: field {name + '_shape'!r} missing (the shape of the packed {name!r})")
+            data[name] = _unpack_raster(data.pop(f"{name}_bits"), data.pop(f"{name}_shape"))
     for f in fields(SceneArrays):
         if f.name not in data:
             if f.name in _OPTIONAL:
