@@ -77,12 +77,17 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     """The book in execution order: data analysis, heatmaps, the experiment
     notebook once per scheme and seed (the baseline once per seed of the
     profile, the other schemes with the first seed or, with ``scheme_seeds:
-    all``, with every seed too) with the released models right after the
-    first baseline run (their longest notebook then runs beside the other
-    experiment runs under ``--jobs``), the results, and last the ETH/UCY
-    baseline validation, which reads committed result
-    files and so takes none of the profile's shared parameters (its
-    ``results_dir`` is not the profile's experiment folder).
+    all``, with every seed too), the released models, the results, and last
+    the ETH/UCY baseline validation, which reads committed result files and
+    so takes none of the profile's shared parameters (its ``results_dir`` is
+    not the profile's experiment folder).
+
+    Under ``--jobs`` a free worker takes the first run of the plan whose
+    dependencies are done. The released models come after every experiment
+    run in the plan although they need only the first: started last, they
+    run beside the final experiment run and the results, the two notebooks
+    that would otherwise leave a worker idle (the results wait for every
+    experiment run).
 
     Dependencies: the data analysis goes first (it fills the scene cache that
     every later notebook reads), the results read every experiment run, the
@@ -94,9 +99,6 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     for seed in profile.baseline_seeds:
         runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_baseline_seed{seed}.ipynb",
                                 {"scheme": "baseline", "seed": seed}, after=(analysis,)))
-        if seed == first:  # as early as it can start: with --jobs it runs beside the other experiment runs
-            runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb",
-                                    after=(f"03_experiment_baseline_seed{first}.ipynb",)))
     for scheme in SCHEMES[1:]:
         stem = f"03_experiment_{scheme.replace('+', '_plus_')}"
         if profile.scheme_seeds == "all":
@@ -106,6 +108,8 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
             runs.append(NotebookRun("03_experiment.ipynb", f"{stem}.ipynb", {"scheme": scheme, "seed": first},
                                     after=(analysis,)))
     experiments = tuple(run.output for run in runs if run.source == "03_experiment.ipynb")
+    runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb",
+                            after=(f"03_experiment_baseline_seed{first}.ipynb",)))
     runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb", after=experiments))
     runs.append(NotebookRun("06_baseline_validation.ipynb", "06_baseline_validation.ipynb", shared_parameters=False))
     return tuple(runs)

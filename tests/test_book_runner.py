@@ -111,8 +111,8 @@ def test_book_plan_ends_with_the_baseline_validation():
     profile = book.load_profile("quick")
     plan = book.book_plan(profile)
     assert [run.output for run in plan[-2:]] == ["04_results.ipynb", "06_baseline_validation.ipynb"]
-    outputs = [run.output for run in plan]  # the released models as soon as the first baseline run is done
-    assert outputs.index("05_released_models.ipynb") == outputs.index("03_experiment_baseline_seed0.ipynb") + 1
+    outputs = [run.output for run in plan]  # the released models after the experiment runs, before the results
+    assert outputs.index("05_released_models.ipynb") == outputs.index("04_results.ipynb") - 1
     assert all((book.NOTEBOOK_DIR / run.source).is_file() for run in plan)
     validation = plan[-1]
     assert "results_dir" in profile.parameters, "the profile's experiment folder exists under this name"
