@@ -68,9 +68,10 @@ def save_scene(scene: SceneArrays, path: str | os.PathLike, pack_maps: bool = Tr
 
     A map raster whose values are all 0 or 255 (every raster the nuScenes
     path makes: devkit masks times 255) is stored as its packed bits when
-    ``pack_maps``: one bit per pixel instead of one byte, which reads back
-    about 2.5x faster than the zlib-compressed bytes (``bench/bench_scene_cache.py``)
-    and unpacks to the same array. Any other raster is stored as it is."""
+    ``pack_maps``: one bit per pixel instead of one byte, which decodes
+    faster than the zlib-compressed bytes (``bench/bench_scene_cache.py``
+    times both) and unpacks to the same array. Any other raster is stored as
+    it is."""
     path = Path(path)
     arrays = {"schema_version": np.array(SCHEMA_VERSION)}
     for f in fields(scene):
