@@ -1,0 +1,54 @@
+"""The committed study on the sample city (``results/city_study``): every
+evaluated run still gives its committed numbers.
+
+An evaluated run is a folder with ``metrics.json`` and its per-example table
+(``report.study.study_status``). Its table must give the means its
+``metrics.json`` records, and its committed checkpoint, evaluated again on
+every ``AUDIT_STRIDE``-th test batch of each node type
+(``experiments.audit.audit_run``), must give the committed most-likely and
+constant-velocity errors of those examples within 1e-5 m (the most-likely
+prediction, ``most_likely_z``, is deterministic given the checkpoint). Runs
+still in training are checked by ``tests/test_report_study.py``; while no run
+is evaluated the parametrised tests here have no cases.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from riskpred import paths
+from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
+from riskpred.experiments.study import summary_metrics
+from riskpred.report.results import RESULT_FILE, read_results
+from riskpred.report.study import run_folder, study_status
+
+STUDY = paths.resolve("results/city_study")
+EVALUATED = [run_folder(STUDY, row.scheme, row.seed) for row in study_status(STUDY).itertuples() if row.evaluated]
+AUDIT_STRIDE = 20  # test batches 0, 20, 40, ... of each node type: a few hundred examples per run
+
+
+def _id(run) -> str:
+    return f"{run.parent.name}/{run.name}"
+
+
+@pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])
+def test_committed_table_gives_the_recorded_means(run):
+    recorded = json.loads((run / "metrics.json").read_text())["by_node_type"]
+    again = summary_metrics(read_results(run / RESULT_FILE))["by_node_type"]
+    assert sorted(again) == sorted(recorded)
+    for node_type, horizons in recorded.items():
+        for horizon, means in horizons.items():
+            for column in ("examples", *AUDITED_COLUMNS, "kde_nll"):
+                np.testing.assert_allclose(again[node_type][horizon][column], means[column], rtol=0, atol=1e-9,
+                                           err_msg=f"{_id(run)} {node_type} {horizon} {column}")
+
+
+@pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])
+def test_committed_checkpoint_reproduces_its_most_likely_errors(run, one_thread):
+    paired = audit_run(run, batch_stride=AUDIT_STRIDE)
+    assert len(paired) > 0
+    for column in AUDITED_COLUMNS:
+        np.testing.assert_allclose(paired[f"{column}_again"], paired[column], rtol=0, atol=1e-5,
+                                   err_msg=f"{_id(run)}: {column}")
