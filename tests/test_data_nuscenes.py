@@ -252,6 +252,13 @@ def test_scene_npz_packs_binary_rasters_and_keeps_others(loaded, tmp_path):
         assert "map_vehicle" in npz.files and "map_vehicle_bits" not in npz.files
     np.testing.assert_array_equal(load_scene(tmp_path / "grey.npz").map_vehicle, grey.map_vehicle)
 
+    with np.load(tmp_path / "packed.npz") as npz:  # a shape that does not match its bits is refused, not padded
+        arrays = {name: npz[name] for name in npz.files}
+    arrays["map_vehicle_shape"] = arrays["map_vehicle_shape"] * np.array([1, 2, 1])
+    np.savez_compressed(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(ValueError, match=r"bad.npz: map_vehicle: .* packed uint8 values for a .* raster"):
+        load_scene(tmp_path / "bad.npz")
+
 
 # ---------------------------------------------------------------- bad input
 def small_root(tmp_path, **kwargs):

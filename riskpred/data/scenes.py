@@ -93,10 +93,14 @@ def _is_binary_raster(raster: np.ndarray) -> bool:
     return raster.dtype == np.uint8 and not np.any((raster != 0) & (raster != 255))
 
 
-def _unpack_raster(bits: np.ndarray, shape: np.ndarray) -> np.ndarray:
+def _unpack_raster(bits: np.ndarray, shape: np.ndarray, what: str) -> np.ndarray:
     """The uint8 0/255 raster of ``shape`` whose pixels ``save_scene`` packed into ``bits``."""
     shape = tuple(int(n) for n in shape)
-    raster = np.unpackbits(bits, count=int(np.prod(shape))).reshape(shape)
+    pixels = int(np.prod(shape))
+    if bits.dtype != np.uint8 or bits.size != -(-pixels // 8):  # unpackbits would pad a short array with zeros
+        raise ValueError(f"{what}: {bits.size} packed {bits.dtype} values for a {shape} raster; "
+                         f"expected {-(-pixels // 8)} uint8")
+    raster = np.unpackbits(bits, count=pixels).reshape(shape)
     raster *= 255
     return raster
 
@@ -118,7 +122,7 @@ def load_scene(path: str | os.PathLike) -> SceneArrays:
         if f"{name}_bits" in data:
             if f"{name}_shape" not in data:
                 raise ValueError(f"{path}: field {name + '_shape'!r} missing (the shape of the packed {name!r})")
-            data[name] = _unpack_raster(data.pop(f"{name}_bits"), data.pop(f"{name}_shape"))
+            data[name] = _unpack_raster(data.pop(f"{name}_bits"), data.pop(f"{name}_shape"), f"{path}: {name}")
     for f in fields(SceneArrays):
         if f.name not in data:
             if f.name in _OPTIONAL:
