@@ -53,8 +53,9 @@ def main() -> None:
                 start = time.perf_counter()
                 back = [load_scene(path) for path in files[name]]
                 times[name].append(time.perf_counter() - start)
-        for a, b in zip(back, scenes):  # the last copy read is the plain one; the packed one is tested in tests/
-            assert np.array_equal(a.map_vehicle, b.map_vehicle)
+                for again, scene in zip(back, scenes):  # both encodings read back the rasters written
+                    assert np.array_equal(again.map_vehicle, scene.map_vehicle), f"{name}: {scene.name}"
+                    assert np.array_equal(again.map_pedestrian, scene.map_pedestrian), f"{name}: {scene.name}"
 
     print(f"sample city, {len(scenes)} scenes (train + test), {args.repeats} repeats, alternating")
     print("| encoding     |   min s | median s |   max s | on disk MB |")
