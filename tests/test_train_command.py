@@ -58,6 +58,10 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
         assert per_horizon["4s"]["fde_ml"] >= per_horizon["1s"]["fde_ml"] >= 0
     table = pd.read_csv(out / "per_example.csv.gz")
     assert set(RESULT_COLUMNS) <= set(table.columns) and set(STANDARD_COLUMNS) <= set(table.columns)
+    # the evaluation's cost is recorded beside the training segments': one row per example and horizon
+    evaluation = metrics["evaluation"]
+    assert evaluation["examples"] * 4 == len(table) and evaluation["seconds"] > 0
+    assert evaluation["device"] == "cpu" and evaluation["torch_threads"] >= 1
     vehicles, pedestrians = (table[table["node_type"] == nt] for nt in ("VEHICLE", "PEDESTRIAN"))
     assert pedestrians["off_road"].isna().all() and vehicles["off_road"].between(0, 1).all()
     assert vehicles["min_fde_1"].ge(vehicles["min_fde_10"]).all()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -179,7 +180,12 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
     result = train_scheme(data.train_scenes, heatmaps, cfg, out_dir / "checkpoints", progress=progress,
                           tensorboard_dir=tensorboard_dir, commit=commit)
     model, _ = load_model(out_dir, device=cfg.device)
+    started = time.perf_counter()
     table = evaluate(model, data.test_scenes, heatmaps, cfg, progress=progress)
+    # what the evaluation cost, beside the training segments' seconds (metadata: nothing computed depends on it)
+    evaluation = {"seconds": round(time.perf_counter() - started, 3), "device": str(cfg.device),
+                  "torch_threads": torch.get_num_threads(),
+                  "examples": int((table["horizon_s"] == cfg.horizons_s[0]).sum())}
     write_results(table, out_dir / RESULT_FILE)
     metrics = summary_metrics(table)
     metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": cfg.most_likely_mode,
@@ -187,7 +193,8 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
                     "dataroot": paths.portable(data.root), "version": data.version,
                     "train_split": data.train_split, "test_split": data.test_split,
                     "train_scenes": len(data.train_scenes), "test_scenes": len(data.test_scenes),
-                    "training_segments": result.segments, **commit, "command": command_line()})
+                    "training_segments": result.segments, "evaluation": evaluation, **commit,
+                    "command": command_line()})
     atomic_write_json(out_dir / "metrics.json", metrics)
     atomic_write_json(out_dir / "config.json", {"experiment": cfg.to_dict(), "data": nuscenes_config().to_dict()})
     return metrics
