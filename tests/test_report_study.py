@@ -17,7 +17,7 @@ from riskpred.report.study import (
 from riskpred.training.checkpoints import load_checkpoint
 
 
-def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False):
+def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False, eval_seconds=None):
     folder = run_folder(study, scheme, seed)
     (folder / "checkpoints").mkdir(parents=True)
     segment = {"first_epoch": 1, "last_epoch": epochs, "device": "cpu", "torch_threads": 1}
@@ -27,13 +27,15 @@ def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False)
     (folder / "checkpoints" / "train_log.json").write_text(json.dumps(log))
     (folder / "checkpoints" / "config.json").write_text(json.dumps({"train": {"epochs": planned}}))
     if evaluated:
-        (folder / "metrics.json").write_text("{}")
+        metrics = {"evaluation": {"seconds": eval_seconds}} if eval_seconds else {}
+        (folder / "metrics.json").write_text(json.dumps(metrics))
         (folder / RESULT_FILE).write_bytes(b"")
 
 
 def test_status_of_runs_in_every_state(tmp_path):
-    _run(tmp_path, "baseline", 0, 12, seconds=7200.0, evaluated=True)
+    _run(tmp_path, "baseline", 0, 12, seconds=7200.0, evaluated=True, eval_seconds=2700.0)
     _run(tmp_path, "baseline", 1, 12, seconds=3600.0)
+    _run(tmp_path, "non_stationary", 1, 12, evaluated=True)  # evaluated before the evaluation's time was recorded
     _run(tmp_path, "location_risk+non_stationary", 2, 3)  # no seconds recorded
     status = study_status(tmp_path).set_index(["scheme", "seed"])
     assert len(status) == 12
@@ -42,11 +44,15 @@ def test_status_of_runs_in_every_state(tmp_path):
     assert status.loc[("location_risk+non_stationary", 2), "state"] == "training: 3 of 12 epochs"
     assert status.loc[("non_stationary", 0), "state"] == "not started"
     assert status.loc[("baseline", 0), "train_hours"] == pytest.approx(2.0)
+    assert status.loc[("baseline", 0), "eval_hours"] == pytest.approx(0.75)
+    assert np.isnan(status.loc[("non_stationary", 1), "eval_hours"])  # evaluated, its time not recorded
+    assert np.isnan(status.loc[("baseline", 1), "eval_hours"])  # not evaluated
     assert np.isnan(status.loc[("location_risk+non_stationary", 2), "train_hours"])
     assert status["timed_epochs"].sum() == 24 and not study_complete(status.reset_index())
     text = study_summary(status.reset_index(), "study", "cache/quick")
-    assert "1 of 12 runs evaluated, 27 of 144 epochs trained" in text
+    assert "2 of 12 runs evaluated, 39 of 144 epochs trained" in text
     assert "24 epochs whose time was recorded took 3.0 h, 8 min each" in text
+    assert "1 evaluation(s) took 0.8 h, 45 min each" in text
     assert "not the study" in text and "once every run is evaluated" in text
     assert study_summary(status.reset_index(), "study", "study").endswith("are the study's.")
 

@@ -35,8 +35,10 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     ``evaluated`` (its ``metrics.json`` and result table exist),
     ``train_hours`` the wall-clock hours of its epochs where they were
     recorded, over ``timed_epochs`` of them (segments recorded before the
-    seconds were lack them), ``device`` / ``threads`` of its last segment,
-    and ``state`` in words."""
+    seconds were lack them), ``eval_hours`` the wall-clock hours of its
+    evaluation (NaN before it, or where its ``metrics.json`` predates the
+    record), ``device`` / ``threads`` of its last segment, and ``state`` in
+    words."""
     rows = []
     for scheme in schemes:
         for seed in seeds:
@@ -48,11 +50,13 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
             timed = [s for s in segments if "train_seconds" in s]
             epochs = len(log.get("epoch_losses", []))
             evaluated = (folder / "metrics.json").is_file() and (folder / RESULT_FILE).is_file()
+            evaluation = _read(folder / "metrics.json").get("evaluation", {}) if evaluated else {}
             last = segments[-1] if segments else {}
             rows.append({"scheme": scheme, "seed": seed, "epochs": epochs, "planned": planned,
                          "evaluated": evaluated,
                          "train_hours": sum(s["train_seconds"] for s in timed) / 3600 if timed else np.nan,
                          "timed_epochs": sum(s["last_epoch"] - s["first_epoch"] + 1 for s in timed),
+                         "eval_hours": evaluation["seconds"] / 3600 if "seconds" in evaluation else np.nan,
                          "device": last.get("device", ""), "threads": last.get("torch_threads", np.nan),
                          "state": _state(epochs, planned, evaluated)})
     return pd.DataFrame(rows)
@@ -91,6 +95,10 @@ def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str
     timed = int(status["timed_epochs"].sum())
     if timed:
         text += f" The {timed} epochs whose time was recorded took {hours:.1f} h, {60 * hours / timed:.0f} min each."
+    evaluations = status["eval_hours"].dropna()
+    if len(evaluations):
+        text += (f" {len(evaluations)} evaluation(s) took {evaluations.sum():.1f} h, "
+                 f"{60 * evaluations.mean():.0f} min each.")
     if Path(results_dir) == Path(study_dir):
         return text + " The tables and figures below are the study's."
     reason = ("it is complete; pass `results_dir` set to it to read it" if study_complete(status)
