@@ -8,6 +8,7 @@ import pytest
 from riskpred import paths
 from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import (
+    evaluated_results,
     run_folder,
     study_complete,
     study_status,
@@ -90,3 +91,7 @@ def test_the_evaluated_runs_are_checked_against_constant_velocity(tmp_path):
         ["baseline", 1, "VEHICLE", 50, "beats"]]
     none = study_versus_constant_velocity(tmp_path / "empty", study_status(tmp_path / "empty"))
     assert none.empty and "verdict" in none.columns
+    # what the study says so far: the evaluated run's rows only
+    so_far = evaluated_results(tmp_path, study_status(tmp_path))
+    assert len(so_far) == 50 and set(so_far["seed"]) == {1}
+    assert evaluated_results(tmp_path / "empty", study_status(tmp_path / "empty")).empty

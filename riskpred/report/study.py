@@ -113,11 +113,21 @@ def study_versus_constant_velocity(study_dir: str | Path, status: pd.DataFrame,
     evaluated run of the study, one row per run and node type (none while no
     run is evaluated): the first acceptance of the study is that its baseline
     beats constant velocity on each seed."""
+    results = evaluated_results(study_dir, status)
+    if results.empty:
+        return pd.DataFrame(columns=list(CV_COLUMNS))
+    return versus_constant_velocity(results, horizon_s)
+
+
+def evaluated_results(study_dir: str | Path, status: pd.DataFrame) -> pd.DataFrame:
+    """The per-example result tables (``report.results``) of every evaluated
+    run of the study, concatenated (an empty frame while none is): what the
+    study says so far, before every run is in."""
     evaluated = status[status["evaluated"]]
     if evaluated.empty:
-        return pd.DataFrame(columns=list(CV_COLUMNS))
+        return pd.DataFrame()
     tables = [read_results(run_folder(study_dir, row.scheme, row.seed) / RESULT_FILE) for row in evaluated.itertuples()]
-    return versus_constant_velocity(pd.concat(tables, ignore_index=True), horizon_s)
+    return pd.concat(tables, ignore_index=True)
 
 
 def _planned_epochs(status: pd.DataFrame) -> int:
