@@ -16,6 +16,7 @@ from riskpred.report import (
     to_markdown,
 )
 from riskpred.report.results import RESULT_COLUMNS, read_results, write_results
+from riskpred.report.slices import SLICE_LABEL_COLUMNS, slice_labels
 from riskpred.report.tables import TABLE_SPECS, best_cells
 
 SCHEMES = {"baseline": 0.0, "location_risk": -0.1, "non_stationary": 0.05, "location_risk+non_stationary": 0.02}
@@ -51,6 +52,23 @@ def test_location_categories_and_speed_slices():
     ex = per_example(known_results(), "fde_ml", "VEHICLE", 1.0)
     masks = slice_masks(ex, "VEHICLE", "speed", SliceConfig())
     assert masks["stat"].sum() == 2 and masks["no-stat"].sum() == 6 and masks[">14m/s"].sum() == 3
+
+
+def test_slice_labels_are_the_slices_the_tables_take():
+    table = known_results()
+    labels = slice_labels(table)
+    assert list(labels.columns) == list(SLICE_LABEL_COLUMNS) and labels.index.equals(table.index)
+    for node_type in ("VEHICLE", "PEDESTRIAN"):
+        rows = (table["node_type"] == node_type).to_numpy()
+        speed = slice_masks(table[rows], node_type, "speed", SliceConfig())
+        np.testing.assert_array_equal(labels["speed_slice"][rows] == "stat", speed["stat"])
+        np.testing.assert_array_equal(labels["high_speed"][rows], speed[">14m/s"])
+        location = slice_masks(table[rows], node_type, "location", SliceConfig())
+        for name in set(location) - {"all"}:
+            np.testing.assert_array_equal(labels["location_category"][rows] == name, location[name])
+    assert set(labels["location_category"][table["node_type"] == "PEDESTRIAN"]) <= {"L", "H"}
+    # other thresholds give other labels
+    assert (slice_labels(table, SliceConfig(stationary_path_length_m=1e9))["speed_slice"] == "stat").all()
 
 
 def test_table_one_values_counts_and_bold():

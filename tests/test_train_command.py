@@ -13,6 +13,7 @@ from riskpred import cli
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.metric_columns import STANDARD_COLUMNS
 from riskpred.report.results import RESULT_COLUMNS
+from riskpred.report.slices import SLICE_LABEL_COLUMNS
 from riskpred.training.checkpoints import load_checkpoint
 
 T = 14
@@ -58,6 +59,7 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
         assert per_horizon["4s"]["fde_ml"] >= per_horizon["1s"]["fde_ml"] >= 0
     table = pd.read_csv(out / "per_example.csv.gz")
     assert set(RESULT_COLUMNS) <= set(table.columns) and set(STANDARD_COLUMNS) <= set(table.columns)
+    assert set(SLICE_LABEL_COLUMNS) <= set(table.columns)
     # the evaluation's cost is recorded beside the training segments': one row per example and horizon
     evaluation = metrics["evaluation"]
     assert evaluation["examples"] * 4 == len(table) and evaluation["seconds"] > 0

@@ -26,6 +26,7 @@ from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
 from riskpred.paths import atomic_write_json
 from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
+from riskpred.report.slices import slice_labels
 from riskpred.risk import RiskHeatmap, weight_batch
 from riskpred.training import distributed
 from riskpred.training.checkpoints import epoch_folder, load_model
@@ -96,8 +97,9 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
              batch_stride: int = 1) -> pd.DataFrame:
     """The per-example result table (``riskpred.results``): most-likely (mode
     of the most likely latent, then of its GMM: the nuScenes "most likely")
-    ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata.
-    ``batch_stride`` k > 1 evaluates only test batches 0, k, 2k, ... (an audit
+    ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata, the
+    field's standard measures and the paper's slice labels at its thresholds
+    (``report.slices.slice_labels``). ``batch_stride`` k > 1 evaluates only test batches 0, k, 2k, ... (an audit
     of a committed run: their most-likely errors are those of the whole pass;
     the sampled ones are not, the random stream being that of fewer batches)."""
     data_config = dataclasses.replace(data_config or nuscenes_config(), prediction_horizon=cfg.eval_horizon)
@@ -131,7 +133,8 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
     table = pd.concat(frames, ignore_index=True)
     table.insert(0, "seed", cfg.seed)
     table.insert(0, "scheme", cfg.scheme)
-    return table[list(RESULT_COLUMNS) + ["fde_cv", *STANDARD_COLUMNS]]
+    table = table[list(RESULT_COLUMNS) + ["fde_cv", *STANDARD_COLUMNS]]
+    return pd.concat([table, slice_labels(table)], axis=1)  # the paper's slices, for readers of the file
 
 
 def check_examples(data: ExperimentData, cfg: ExperimentConfig, data_config: DataConfig | None = None) -> None:

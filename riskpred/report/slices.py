@@ -57,6 +57,32 @@ def location_category(weight, node_type: str, edges: tuple[float, float, float] 
     return np.where(w < edges[0], "L", "H")
 
 
+SLICE_LABEL_COLUMNS = ("speed_slice", "high_speed", "location_category")
+
+
+def slice_labels(table: pd.DataFrame, config: SliceConfig | None = None) -> pd.DataFrame:
+    """Each row's slice labels of Tables I-IV at ``config``'s thresholds
+    (default: the paper's), for a reader of a result file who filters it
+    without this package: ``speed_slice`` "stat" / "no-stat" (path length
+    below / not below ``stationary_path_length_m``), ``high_speed`` (maximum
+    history speed above ``high_speed_mps``; the ">14m/s" column), and
+    ``location_category`` L / M / H for vehicles, L / H for pedestrians
+    (Table I slices vehicles by speed; the speed labels are given for every
+    row). The tables recompute the slices from the raw columns, so other
+    thresholds need no new file."""
+    config = config or SliceConfig()
+    category = np.empty(len(table), dtype=object)
+    node_types = table["node_type"].to_numpy()
+    weights = table["location_weight"].to_numpy(np.float64)
+    for node_type in np.unique(node_types):
+        rows = node_types == node_type
+        category[rows] = location_category(weights[rows], node_type, config.weight_edges)
+    stat = table["path_length"].to_numpy(np.float64) < config.stationary_path_length_m
+    return pd.DataFrame({"speed_slice": np.where(stat, "stat", "no-stat"),
+                         "high_speed": table["max_hist_speed"].to_numpy(np.float64) > config.high_speed_mps,
+                         "location_category": category}, index=table.index)
+
+
 def slice_masks(examples: pd.DataFrame, node_type: str, kind: str, config: SliceConfig) -> dict[str, np.ndarray]:
     """Boolean masks over ``examples`` rows: ``kind`` "speed" (Table I) or "location" (Tables II-IV)."""
     if kind == "speed":
