@@ -99,9 +99,10 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
     of the most likely latent, then of its GMM: the nuScenes "most likely")
     ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata, the
     field's standard measures and the paper's slice labels at its thresholds
-    (``report.slices.slice_labels``). ``batch_stride`` k > 1 evaluates only test batches 0, k, 2k, ... (an audit
-    of a committed run: their most-likely errors are those of the whole pass;
-    the sampled ones are not, the random stream being that of fewer batches)."""
+    (``report.slices.slice_labels``). ``batch_stride`` k > 1 evaluates only
+    test batches 0, k, 2k, ... (an audit of a committed run: their
+    most-likely errors are those of the whole pass; the sampled ones are
+    not, the random stream being that of fewer batches)."""
     data_config = dataclasses.replace(data_config or nuscenes_config(), prediction_horizon=cfg.eval_horizon)
     generator = torch.Generator().manual_seed(cfg.seed + 7919)
     steps = [int(round(h / data_config.dt)) for h in cfg.horizons_s]
