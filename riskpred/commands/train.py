@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 
 from riskpred.commands import add_tensorboard_argument, check_device, check_tensorboard, dataclass_defaults
+from riskpred.numerics import pin_portable_numerics
 
 
 def register(subparsers) -> None:
@@ -55,6 +56,10 @@ def register(subparsers) -> None:
     parser.add_argument("--test-split", default=None,
                         help="split to evaluate on (default: val; mini_val for v1.0-mini; 'test', else 'val', "
                              "of splits.json)")
+    parser.add_argument("--portable-numerics", action="store_true",
+                        help="cap torch, MKL and oneDNN at their AVX2 code (riskpred.numerics), as the tests do: "
+                             "the evaluation then gives the same floats on any AVX2 or AVX-512 machine, so the "
+                             "committed study's audit can require them (slower on AVX-512)")
     add_tensorboard_argument(parser)
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
     parser.add_argument("--out", required=True, help="output folder")
@@ -94,6 +99,8 @@ def experiment_config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.portable_numerics:  # before torch computes anything in this process: each library reads its variable once
+        pin_portable_numerics()
     from riskpred.experiments.study import run_experiment
     from riskpred.training import distributed
 

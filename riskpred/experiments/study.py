@@ -4,6 +4,7 @@ train`` call these functions; each step reads what the one before it wrote."""
 from __future__ import annotations
 
 import dataclasses
+import os
 import shutil
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ from riskpred.experiments.metric_columns import OFF_ROAD_NODE_TYPE, STANDARD_COL
 from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
+from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.paths import atomic_write_json
 from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
 from riskpred.report.slices import slice_labels
@@ -186,10 +188,12 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
     model, _ = load_model(out_dir, device=cfg.device)
     started = time.perf_counter()
     table = evaluate(model, data.test_scenes, heatmaps, cfg, progress=progress)
-    # what the evaluation cost, beside the training segments' seconds (metadata: nothing computed depends on it)
+    # what the evaluation cost, beside the training segments' seconds, and the CPU numerics it ran with
+    # (riskpred.numerics: set, the floats are those of any AVX2 or AVX-512 machine); metadata only
     evaluation = {"seconds": round(time.perf_counter() - started, 3), "device": str(cfg.device),
                   "torch_threads": torch.get_num_threads(),
-                  "examples": int((table["horizon_s"] == cfg.horizons_s[0]).sum())}
+                  "examples": int((table["horizon_s"] == cfg.horizons_s[0]).sum()),
+                  "numerics": {name: os.environ.get(name) for name in PORTABLE_CPU_NUMERICS}}
     write_results(table, out_dir / RESULT_FILE)
     metrics = summary_metrics(table)
     metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": cfg.most_likely_mode,
