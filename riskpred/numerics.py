@@ -14,8 +14,10 @@ Each library reads its variable once, when it first runs, so the variables
 must be in the environment before torch computes anything in that process;
 notebook kernels inherit them from the process that starts them. Capping costs
 speed on AVX-512 machines and is therefore applied only where results are
-compared with committed ones (``pytest``, through the repository's
-conftest, and ``riskpred book --reference``), never to ``make book`` or a study run.
+compared with committed ones: ``pytest``, through the repository's conftest,
+``riskpred book --reference``, and the committed study's runs (``riskpred
+train --portable-numerics``, whose evaluation the tests audit); never to
+``make book``.
 """
 from __future__ import annotations
 

@@ -7,7 +7,9 @@ An evaluated run is a folder with ``metrics.json`` and its per-example table
 every ``AUDIT_STRIDE``-th test batch of each node type
 (``experiments.audit.audit_run``), must give the committed most-likely and
 constant-velocity errors of those examples within 1e-5 m (the most-likely
-prediction, ``most_likely_z``, is deterministic given the checkpoint). Runs
+prediction, ``most_likely_z``, is deterministic given the checkpoint and the
+CPU numerics: the study is evaluated with ``--portable-numerics``, the
+capped code the tests run). Runs
 still in training are checked by ``tests/test_report_study.py``; while no run
 is evaluated the parametrised tests here have no cases.
 """
@@ -21,6 +23,7 @@ import pytest
 from riskpred import paths
 from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
 from riskpred.experiments.study import summary_metrics
+from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.study import run_folder, study_status
 
@@ -43,6 +46,15 @@ def test_committed_table_gives_the_recorded_means(run):
             for column in ("examples", *AUDITED_COLUMNS, "kde_nll"):
                 np.testing.assert_allclose(again[node_type][horizon][column], means[column], rtol=0, atol=1e-9,
                                            err_msg=f"{_id(run)} {node_type} {horizon} {column}")
+
+
+@pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])
+def test_committed_evaluation_ran_with_the_portable_numerics(run):
+    """The audit below runs under the tests' capped numerics (the root
+    conftest); a run evaluated without ``--portable-numerics`` took other MKL
+    code on this CPU and differs by up to ~3e-4 m on a few vehicles."""
+    evaluation = json.loads((run / "metrics.json").read_text())["evaluation"]
+    assert evaluation["numerics"] == PORTABLE_CPU_NUMERICS, f"{_id(run)}: evaluate it with --portable-numerics"
 
 
 @pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])

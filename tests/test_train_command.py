@@ -3,6 +3,7 @@ evaluates on the test split and writes the files other tools read."""
 from __future__ import annotations
 
 import json
+import os
 import shlex
 
 import pandas as pd
@@ -12,6 +13,7 @@ from nuscenes_fixture import FixtureAgent, FixtureScene, straight, write_nuscene
 from riskpred import cli
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.metric_columns import STANDARD_COLUMNS
+from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.results import RESULT_COLUMNS
 from riskpred.report.slices import SLICE_LABEL_COLUMNS
 from riskpred.training.checkpoints import load_checkpoint
@@ -64,6 +66,7 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
     evaluation = metrics["evaluation"]
     assert evaluation["examples"] * 4 == len(table) and evaluation["seconds"] > 0
     assert evaluation["device"] == "cpu" and evaluation["torch_threads"] >= 1
+    assert evaluation["numerics"] == {name: os.environ.get(name) for name in PORTABLE_CPU_NUMERICS}
     vehicles, pedestrians = (table[table["node_type"] == nt] for nt in ("VEHICLE", "PEDESTRIAN"))
     assert pedestrians["off_road"].isna().all() and vehicles["off_road"].between(0, 1).all()
     assert vehicles["min_fde_1"].ge(vehicles["min_fde_10"]).all()
@@ -92,6 +95,18 @@ def test_train_writes_metrics_results_and_config(dataroot, tmp_path, monkeypatch
 def test_train_rejects_bad_epochs(capsys):
     assert cli.main(["train", "--epochs", "0", "--out", "unused"]) == 2
     assert "--epochs" in capsys.readouterr().err
+
+
+def test_portable_numerics_are_pinned_before_anything_runs(capsys, monkeypatch):
+    """--portable-numerics sets riskpred.numerics' variables first, before the
+    arguments are even checked (torch reads them when it first computes)."""
+    from riskpred.commands import train as train_command
+
+    calls = []
+    monkeypatch.setattr(train_command, "pin_portable_numerics", lambda: calls.append("pinned"))
+    assert cli.main(["train", "--epochs", "0", "--out", "unused"]) == 2 and calls == []
+    assert cli.main(["train", "--portable-numerics", "--epochs", "0", "--out", "unused"]) == 2
+    assert calls == ["pinned"] and "--epochs" in capsys.readouterr().err
 
 
 def test_train_most_likely_mode_is_a_switch(dataroot, tmp_path, monkeypatch):
