@@ -77,9 +77,8 @@ def slice_labels(table: pd.DataFrame, config: SliceConfig | None = None) -> pd.D
     for node_type in np.unique(node_types):
         rows = node_types == node_type
         category[rows] = location_category(weights[rows], node_type, config.weight_edges)
-    stat = table["path_length"].to_numpy(np.float64) < config.stationary_path_length_m
-    return pd.DataFrame({"speed_slice": np.where(stat, "stat", "no-stat"),
-                         "high_speed": table["max_hist_speed"].to_numpy(np.float64) > config.high_speed_mps,
+    speed = slice_masks(table, "VEHICLE", "speed", config)  # the speed slices do not depend on the node type
+    return pd.DataFrame({"speed_slice": np.where(speed["stat"], "stat", "no-stat"), "high_speed": speed[">14m/s"],
                          "location_category": category}, index=table.index)
 
 
