@@ -10,6 +10,8 @@ import os
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+# The first word of a recorded path that lies in the cache (see ``portable``).
+CACHE_WORD = "cache"
 
 
 def resolve(path: str | os.PathLike) -> Path:
@@ -19,11 +21,25 @@ def resolve(path: str | os.PathLike) -> Path:
 
 
 def portable(path: str | os.PathLike) -> str:
-    """How a result file records ``path``: relative to the repo root when it lies
-    inside the repository (``cache/sample_city/...``), else as given (a user's own
-    dataroot elsewhere), so committed results name no machine's folders."""
+    """How a result file records ``path``, so that committed results name no
+    machine's folders: inside the cache as ``cache/...`` wherever the cache lives
+    (``RISKPRED_CACHE`` may put it outside the repository: the sample city is then
+    still ``cache/sample_city``), else inside the repository relative to its root,
+    else as given (a user's own dataroot elsewhere). ``from_portable`` reads it back."""
     absolute = resolve(path)
+    cache = cache_dir()
+    if absolute.is_relative_to(cache):
+        return str(Path(CACHE_WORD, absolute.relative_to(cache)))
     return str(absolute.relative_to(REPO_ROOT)) if absolute.is_relative_to(REPO_ROOT) else str(path)
+
+
+def from_portable(recorded: str | os.PathLike) -> Path:
+    """The absolute path that ``portable`` recorded as ``recorded``: ``cache/...``
+    under this machine's cache, other relative paths under the repository root."""
+    path = Path(recorded)
+    if not path.is_absolute() and path.parts[:1] == (CACHE_WORD,):
+        return cache_dir().joinpath(*path.parts[1:])
+    return resolve(path)
 
 
 def shared_data() -> Path:

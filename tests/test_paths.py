@@ -1,8 +1,9 @@
-"""paths.atomic_write: whole files with ordinary modes."""
+"""paths: whole files with ordinary modes (atomic_write), machine-free recorded paths (portable)."""
 from __future__ import annotations
 
 import os
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -39,3 +40,23 @@ def test_a_command_line_names_repository_paths_relative_to_it(monkeypatch):
         with provenance.recorded_command(["evaluate"]):  # an inner command keeps the outer one's line
             assert provenance.command_line().startswith("riskpred train ")
     assert provenance.COMMAND_VARIABLE not in os.environ  # restored: the next command notes its own
+
+
+def test_a_path_in_a_cache_outside_the_repository_is_recorded_as_cache(monkeypatch, tmp_path):
+    # The study runs in a second clone whose cache is another folder: its results must still
+    # name the sample city as cache/sample_city, and read back to this machine's cache.
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "elsewhere"))
+    city = tmp_path / "elsewhere" / "sample_city"
+    assert paths.portable(city) == "cache/sample_city"
+    assert paths.from_portable("cache/sample_city") == city
+    assert paths.portable(paths.REPO_ROOT / "results" / "run") == "results/run"
+    assert paths.from_portable("results/run") == paths.REPO_ROOT / "results" / "run"
+    assert paths.portable("/elsewhere/data") == "/elsewhere/data"
+    assert paths.from_portable("/elsewhere/data") == Path("/elsewhere/data")
+
+
+def test_a_path_in_the_default_cache_is_recorded_relative_to_the_repository(monkeypatch):
+    monkeypatch.delenv("RISKPRED_CACHE", raising=False)
+    city = paths.REPO_ROOT / "cache" / "sample_city"
+    assert paths.portable(city) == "cache/sample_city"
+    assert paths.from_portable("cache/sample_city") == city

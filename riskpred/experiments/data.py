@@ -308,7 +308,7 @@ def run_data(run_dir: str | Path) -> tuple[Path, str, str]:
     path = Path(run_dir) / "metrics.json"
     try:
         metrics = json.loads(path.read_text())
-        return paths.resolve(metrics["dataroot"]), metrics["version"], metrics["test_split"]
+        return paths.from_portable(metrics["dataroot"]), metrics["version"], metrics["test_split"]
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: expected the metrics.json of a riskpred train run with dataroot, version and "
                          f"test_split ({type(error).__name__}: {error})") from None
