@@ -109,6 +109,16 @@ def test_portable_numerics_are_pinned_before_anything_runs(capsys, monkeypatch):
     assert calls == ["pinned"] and "--epochs" in capsys.readouterr().err
 
 
+def test_interim_pins_portable_numerics_before_it_reads_the_run(tmp_path, capsys, monkeypatch):
+    from riskpred.commands import interim as interim_command
+
+    calls = []
+    monkeypatch.setattr(interim_command, "pin_portable_numerics", lambda: calls.append("pinned"))
+    assert cli.main(["interim", str(tmp_path)]) == 2 and calls == []  # no epoch file: refused
+    assert cli.main(["interim", "--portable-numerics", str(tmp_path)]) == 2
+    assert calls == ["pinned"] and "epoch" in capsys.readouterr().err
+
+
 def test_train_most_likely_mode_is_a_switch(dataroot, tmp_path, monkeypatch):
     """The same trained model evaluated with the full-mixture mode: the
     metrics name the mode, and its most-likely errors are its own."""

@@ -6,6 +6,7 @@ import argparse
 import shlex
 
 from riskpred.commands import add_device_arguments, apply_threads, check_device
+from riskpred.numerics import pin_portable_numerics
 
 
 def register(subparsers) -> None:
@@ -19,6 +20,10 @@ def register(subparsers) -> None:
     parser.add_argument("run", help="run folder of riskpred train (its --out)")
     parser.add_argument("--batch-stride", type=int, default=10, help="evaluate every k-th test batch (default 10)")
     parser.add_argument("--horizon", type=float, default=3.0, help="horizon in seconds (default 3)")
+    parser.add_argument("--portable-numerics", action="store_true",
+                        help="cap torch, MKL and oneDNN at AVX2 (riskpred/numerics.py), as riskpred train "
+                             "--portable-numerics evaluates: the batches' most-likely errors are then the ones "
+                             "the run's full evaluation will commit")
     add_device_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -34,6 +39,8 @@ def recorded_train_arguments(command: str) -> argparse.Namespace:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.portable_numerics:  # before torch computes anything in this process: each library reads its variable once
+        pin_portable_numerics()
     import dataclasses
 
     from riskpred.commands.train import experiment_config
