@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "import_weights",
     "evaluate",
     "interim",
+    "study",
     "export_challenge",
     "score_challenge",
     "diagnose_latent",

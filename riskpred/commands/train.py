@@ -6,6 +6,7 @@ CUDA ``--device``, gloo processes on CPU); rank 0 then evaluates alone."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from riskpred.commands import add_tensorboard_argument, check_device, check_tensorboard, dataclass_defaults
 from riskpred.numerics import pin_portable_numerics
+from riskpred.training.run_lock import exclusive_run
 
 
 def register(subparsers) -> None:
@@ -112,18 +114,20 @@ def run(args: argparse.Namespace) -> int:
     cfg = experiment_config(args)
     out = Path(args.out)
     created = not out.exists()
-    try:
-        if distributed.launched_by_torchrun():
-            if not _train_under_torchrun(args, cfg):
-                return 0  # ranks other than 0: training done, rank 0 evaluates
-            args.fresh = False  # rank 0 already discarded the earlier run before training
-        metrics = run_experiment(args.dataroot, args.version, cfg, out, fresh=args.fresh,
-                                 train_split=args.train_split, test_split=args.test_split,
-                                 tensorboard_dir=args.tensorboard)
-    except BaseException:
-        if created and os.environ.get("RANK", "0") == "0":  # rank 0 alone writes
-            discard_unfinished(out)
-        raise
+    first_rank = os.environ.get("RANK", "0") == "0"  # rank 0 alone writes (and holds the folder)
+    with exclusive_run(out) if first_rank else contextlib.nullcontext():
+        try:
+            if distributed.launched_by_torchrun():
+                if not _train_under_torchrun(args, cfg):
+                    return 0  # ranks other than 0: training done, rank 0 evaluates
+                args.fresh = False  # rank 0 already discarded the earlier run before training
+            metrics = run_experiment(args.dataroot, args.version, cfg, out, fresh=args.fresh,
+                                     train_split=args.train_split, test_split=args.test_split,
+                                     tensorboard_dir=args.tensorboard)
+        except BaseException:
+            if created and first_rank:
+                discard_unfinished(out)
+            raise
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(args.out), "scheme": args.scheme, "fde_ml_3s": fde3}))
     return 0

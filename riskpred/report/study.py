@@ -84,9 +84,9 @@ def study_complete(status: pd.DataFrame) -> bool:
     return bool(len(status)) and bool(status["evaluated"].all())
 
 
-def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str:
-    """One paragraph (markdown) saying how far the study is and what the
-    tables that follow it are: the study, or the book's own runs."""
+def study_progress(status: pd.DataFrame, study_dir: str) -> str:
+    """One sentence or three: how many runs are evaluated and epochs trained,
+    and the hours the recorded epochs and evaluations took."""
     done = int(status["evaluated"].sum())
     trained, planned = int(status["epochs"].sum()), len(status) * _planned_epochs(status)
     text = (f"The study in `{study_dir}`: {done} of {len(status)} runs evaluated, {trained} of {planned} "
@@ -99,6 +99,13 @@ def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str
     if len(evaluations):
         text += (f" {len(evaluations)} evaluation(s) took {evaluations.sum():.1f} h, "
                  f"{60 * evaluations.mean():.0f} min each.")
+    return text
+
+
+def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str:
+    """One paragraph (markdown): how far the study is (``study_progress``) and
+    what the tables that follow it are, the study or the book's own runs."""
+    text = study_progress(status, study_dir)
     if Path(results_dir) == Path(study_dir):
         return text + " The tables and figures below are the study's."
     reason = ("it is complete; pass `results_dir` set to it to read it" if study_complete(status)

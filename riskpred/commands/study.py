@@ -1,0 +1,96 @@
+"""``riskpred study``: where the study on the sample city stands, and its
+remaining runs trained one after the other (``riskpred.experiments.study_plan``)."""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from riskpred import paths
+from riskpred.commands import check_device
+from riskpred.report.study import STUDY_SEEDS
+from riskpred.risk.weights import SCHEMES
+
+STATUS_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours"]
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "study", help="the study's status; train and evaluate its remaining runs one after the other",
+        description="Print every planned run of the study (4 schemes x seeds 0, 1, 2): its state and the hours "
+                    "its epochs and evaluation took. Then, unless --status, run `riskpred train` for each run "
+                    "not yet evaluated, in order (a run in training resumes from its newest epoch file), each "
+                    "as its own process with --portable-numerics. Stopped at any point, the same command goes on "
+                    "where it stopped.")
+    parser.add_argument("--dir", default=None, metavar="DIR",
+                        help="the study's folder (default: results/city_study of the repository)")
+    parser.add_argument("--status", action="store_true", help="only print the status; train nothing")
+    parser.add_argument("--max-runs", type=int, default=None, help="train at most this many runs, then stop")
+    parser.add_argument("--schemes", nargs="+", choices=SCHEMES, default=None, metavar="SCHEME",
+                        help=f"train only these schemes' runs (default: all; {', '.join(SCHEMES)})")
+    parser.add_argument("--seeds", nargs="+", type=int, choices=STUDY_SEEDS, default=None, metavar="SEED",
+                        help="train only these seeds' runs (default: all): two processes on a two-core "
+                             "machine may also split the study this way (without it, the second skips the run "
+                             "the first trains)")
+    parser.add_argument("--device", default="cpu", help="torch device of each run: cpu, cuda, cuda:1 ...")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="CPU threads of each run (its OMP_NUM_THREADS and MKL_NUM_THREADS; 0: as this "
+                             "environment sets them)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from riskpred.experiments.study_plan import pending_runs, train_arguments
+    from riskpred.report.study import study_progress, study_status
+
+    check_device(args.device)
+    if args.max_runs is not None and args.max_runs < 1:
+        raise ValueError(f"--max-runs: expected >= 1, got {args.max_runs}")
+    if args.threads < 0:
+        raise ValueError(f"--threads: expected >= 0, got {args.threads}")
+    study_dir = Path(os.path.abspath(args.dir)) if args.dir else paths.REPO_ROOT / "results" / "city_study"
+    status = study_status(study_dir)
+    print(status[STATUS_COLUMNS].to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.2f}"))
+    print(study_progress(status, paths.portable(study_dir)))
+    todo = [(scheme, seed) for scheme, seed in pending_runs(status)
+            if (args.schemes is None or scheme in args.schemes) and (args.seeds is None or seed in args.seeds)]
+    if args.status or not todo:
+        return 0
+    todo = [run for run in todo if not _held(study_dir, *run)]
+    for scheme, seed in todo[:args.max_runs]:
+        argv = train_arguments(study_dir, scheme, seed, args.device)
+        print(f"riskpred study: {scheme} seed {seed}: riskpred {' '.join(argv)}", flush=True)
+        child = subprocess.run([sys.executable, "-m", "riskpred", *argv], env=_child_environment(args.threads))
+        code = child.returncode
+        if code:
+            print(f"riskpred study: {scheme} seed {seed} stopped (exit {code}); the same command resumes it",
+                  file=sys.stderr)
+            return code
+    return 0
+
+
+def _held(study_dir: Path, scheme: str, seed: int) -> bool:
+    """Whether another process trains this run now (a second ``riskpred study``
+    beside this one): it is left to that process."""
+    from riskpred.report.study import run_folder
+    from riskpred.training.run_lock import held_elsewhere
+
+    if held_elsewhere(run_folder(study_dir, scheme, seed)):
+        print(f"riskpred study: {scheme} seed {seed} is being trained by another process; skipped", flush=True)
+        return True
+    return False
+
+
+def _child_environment(threads: int) -> dict[str, str]:
+    """This process's environment for a run: without the command it noted for
+    itself (``training.provenance``), so that each run records its own
+    ``riskpred train`` line (``riskpred interim`` reads it back), and with
+    ``threads`` CPU threads where given."""
+    from riskpred.training.provenance import COMMAND_VARIABLE
+
+    env = {name: value for name, value in os.environ.items() if name != COMMAND_VARIABLE}
+    if threads:
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    return env

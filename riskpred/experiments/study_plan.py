@@ -1,0 +1,33 @@
+"""The study's runs still to do, in the order they are trained, and the
+``riskpred train`` command line of each.
+
+The study (``results/city_study``, ``report.study``) is twelve runs of
+``riskpred train``, each resumable from its newest epoch file. ``riskpred
+study`` trains them one after the other with the lines below, so the whole
+study is one command that can be stopped and started again at any point: a
+run already evaluated is skipped, a run in training resumes.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from riskpred.report.study import run_folder
+
+
+def pending_runs(status: pd.DataFrame) -> list[tuple[str, int]]:
+    """(scheme, seed) of every run of ``report.study.study_status`` not yet
+    evaluated, in its row order (scheme by scheme, seeds in order): each
+    scheme's seeds finish before the next scheme starts."""
+    todo = status[~status["evaluated"]]
+    return [(row.scheme, int(row.seed)) for row in todo.itertuples()]
+
+
+def train_arguments(study_dir: str | Path, scheme: str, seed: int, device: str = "cpu") -> list[str]:
+    """The ``riskpred train`` arguments of one run of the study, as the
+    results README gives them: the paper's schedule (``riskpred train``'s
+    defaults) under the portable numerics the committed evaluations are
+    audited with."""
+    return ["train", "--scheme", scheme, "--seed", str(seed), "--out", str(run_folder(study_dir, scheme, seed)),
+            "--portable-numerics", "--device", device]
