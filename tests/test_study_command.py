@@ -50,9 +50,10 @@ def launched(monkeypatch):
     return calls
 
 
-def test_pending_runs_go_scheme_by_scheme_and_parse_as_riskpred_train(study):
+def test_pending_runs_finish_a_started_run_then_go_seed_by_seed_and_parse_as_riskpred_train(study):
     todo = pending_runs(study_status(study))
-    assert todo[:4] == [("baseline", 1), ("baseline", 2), ("location_risk", 1), ("location_risk", 2)]
+    assert todo[:5] == [("baseline", 1), ("non_stationary", 0), ("location_risk+non_stationary", 0),
+                        ("location_risk", 1), ("non_stationary", 1)]
     assert len(todo) == 10 and ("baseline", 0) not in todo
     argv = train_arguments(study, "location_risk+non_stationary", 2)
     args = cli.build_parser().parse_args(argv)
@@ -72,8 +73,8 @@ def test_the_remaining_runs_are_trained_in_order_each_recording_its_own_command(
     monkeypatch.setenv(provenance.COMMAND_VARIABLE, "riskpred study")  # as the running riskpred study has it
     assert cli.main(["study", "--dir", str(study), "--max-runs", "3", "--threads", "1"]) == 0
     assert [argv[3:8] for argv, _ in launched] == [
-        ["train", "--scheme", "baseline", "--seed", "1"], ["train", "--scheme", "baseline", "--seed", "2"],
-        ["train", "--scheme", "location_risk", "--seed", "1"]]
+        ["train", "--scheme", "baseline", "--seed", "1"], ["train", "--scheme", "non_stationary", "--seed", "0"],
+        ["train", "--scheme", "location_risk+non_stationary", "--seed", "0"]]
     assert all(argv[:3] == [sys.executable, "-m", "riskpred"] and env["OMP_NUM_THREADS"] == "1"
                for argv, env in launched)
     assert all(provenance.COMMAND_VARIABLE not in env for _, env in launched)
@@ -83,7 +84,7 @@ def test_the_remaining_runs_are_trained_in_order_each_recording_its_own_command(
     launched.clear()
     with exclusive_run(run_folder(study, "baseline", 1)):  # a second riskpred study beside one that trains it
         assert cli.main(["study", "--dir", str(study), "--max-runs", "1"]) == 0
-    assert [(argv[5], argv[7]) for argv, _ in launched] == [("baseline", "2")]
+    assert [(argv[5], argv[7]) for argv, _ in launched] == [("non_stationary", "0")]
     assert list(study.rglob(".*.train-lock")) == []  # the holder's removed on leaving, the check created none
 
 

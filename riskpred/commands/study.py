@@ -21,8 +21,9 @@ def register(subparsers) -> None:
         "study", help="the study's status; train and evaluate its remaining runs one after the other",
         description="Print every planned run of the study (4 schemes x seeds 0, 1, 2): its state and the hours "
                     "its epochs and evaluation took. Then, unless --status, run `riskpred train` for each run "
-                    "not yet evaluated, in order (a run in training resumes from its newest epoch file), each "
-                    "as its own process with --portable-numerics. Stopped at any point, the same command goes on "
+                    "not yet evaluated, each as its own process with --portable-numerics: runs in training first "
+                    "(each resumes from its newest epoch file), then seed by seed, so every scheme has seed 0 "
+                    "before any has seed 1. Stopped at any point, the same command goes on "
                     "where it stopped.")
     parser.add_argument("--dir", default=None, metavar="DIR",
                         help="the study's folder (default: results/city_study of the repository)")

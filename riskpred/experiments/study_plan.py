@@ -18,9 +18,13 @@ from riskpred.report.study import run_folder
 
 def pending_runs(status: pd.DataFrame) -> list[tuple[str, int]]:
     """(scheme, seed) of every run of ``report.study.study_status`` not yet
-    evaluated, in its row order (scheme by scheme, seeds in order): each
-    scheme's seeds finish before the next scheme starts."""
-    todo = status[~status["evaluated"]]
+    evaluated, in the order to train them: runs already in training first (a
+    started run is finished before another begins), then seed by seed, each
+    seed's schemes in ``status``'s order, so that every scheme has one
+    evaluated seed, and the study a first answer, before any has a second."""
+    todo = status[~status["evaluated"]].copy()
+    todo["not_started"] = todo["epochs"] == 0
+    todo = todo.sort_values(["not_started", "seed"], kind="stable")
     return [(row.scheme, int(row.seed)) for row in todo.itertuples()]
 
 
