@@ -16,6 +16,7 @@ from riskpred.report.study import (
     study_versus_constant_velocity,
 )
 from riskpred.training.checkpoints import load_checkpoint
+from riskpred.training.run_lock import exclusive_run
 
 
 def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False, eval_seconds=None):
@@ -50,6 +51,10 @@ def test_status_of_runs_in_every_state(tmp_path):
     assert np.isnan(status.loc[("baseline", 1), "eval_hours"])  # not evaluated
     assert np.isnan(status.loc[("location_risk+non_stationary", 2), "train_hours"])
     assert status["timed_epochs"].sum() == 24 and not study_complete(status.reset_index())
+    assert not status["running"].any()
+    with exclusive_run(run_folder(tmp_path, "baseline", 1)):  # a riskpred train holds it
+        running = study_status(tmp_path).set_index(["scheme", "seed"])["running"]
+    assert running[running].index.tolist() == [("baseline", 1)]
     text = study_summary(status.reset_index(), "study", "cache/quick")
     assert "2 of 12 runs evaluated, 39 of 144 epochs trained" in text
     assert "24 epochs whose time was recorded took 3.0 h, 8 min each" in text

@@ -3,8 +3,7 @@ and riskpred train holding its run folder against a second process."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+import os
 
 import pytest
 
@@ -44,9 +43,9 @@ def launched(monkeypatch):
 
     def fake_run(argv, env):
         calls.append((argv, env))
-        return subprocess.CompletedProcess(argv, 0)
+        return 0
 
-    monkeypatch.setattr(study_command.subprocess, "run", fake_run)
+    monkeypatch.setattr(study_command, "run_child", fake_run)
     return calls
 
 
@@ -72,26 +71,41 @@ def test_status_only_prints_and_starts_nothing(study, launched, capsys):
 def test_the_remaining_runs_are_trained_in_order_each_recording_its_own_command(study, launched, monkeypatch):
     monkeypatch.setenv(provenance.COMMAND_VARIABLE, "riskpred study")  # as the running riskpred study has it
     assert cli.main(["study", "--dir", str(study), "--max-runs", "3", "--threads", "1"]) == 0
-    assert [argv[3:8] for argv, _ in launched] == [
+    assert [argv[0:5] for argv, _ in launched] == [
         ["train", "--scheme", "baseline", "--seed", "1"], ["train", "--scheme", "non_stationary", "--seed", "0"],
         ["train", "--scheme", "location_risk+non_stationary", "--seed", "0"]]
-    assert all(argv[:3] == [sys.executable, "-m", "riskpred"] and env["OMP_NUM_THREADS"] == "1"
-               for argv, env in launched)
+    assert all(env["OMP_NUM_THREADS"] == "1" for _, env in launched)
     assert all(provenance.COMMAND_VARIABLE not in env for _, env in launched)
     launched.clear()
     assert cli.main(["study", "--dir", str(study), "--seeds", "2", "--schemes", "non_stationary", "baseline"]) == 0
-    assert [(argv[5], argv[7]) for argv, _ in launched] == [("baseline", "2"), ("non_stationary", "2")]
+    assert [(argv[2], argv[4]) for argv, _ in launched] == [("baseline", "2"), ("non_stationary", "2")]
     launched.clear()
     with exclusive_run(run_folder(study, "baseline", 1)):  # a second riskpred study beside one that trains it
         assert cli.main(["study", "--dir", str(study), "--max-runs", "1"]) == 0
-    assert [(argv[5], argv[7]) for argv, _ in launched] == [("non_stationary", "0")]
+    assert [(argv[2], argv[4]) for argv, _ in launched] == [("non_stationary", "0")]
     assert list(study.rglob(".*.train-lock")) == []  # the holder's removed on leaving, the check created none
+    launched.clear()
+
+    def finished_by_another(argv, env):  # while this run trains, a second study evaluates the next one
+        launched.append((argv, env))
+        if not run_folder(study, "non_stationary", 0).exists():
+            _started(study, "non_stationary", 0, 12, evaluated=True)
+        return 0
+
+    monkeypatch.setattr(study_command, "run_child", finished_by_another)
+    assert cli.main(["study", "--dir", str(study), "--max-runs", "2"]) == 0
+    assert [(argv[2], argv[4]) for argv, _ in launched] == [("baseline", "1"), ("location_risk+non_stationary", "0")]
+
+
+def test_a_run_is_its_own_riskpred_process():
+    env = {name: value for name, value in os.environ.items() if name != provenance.COMMAND_VARIABLE}
+    assert study_command.run_child(["study", "--help"], env) == 0
+    assert study_command.run_child(["study", "--max-runs", "0"], env) == 2
 
 
 def test_a_failed_run_stops_the_study(study, monkeypatch, capsys):
     calls = []
-    monkeypatch.setattr(study_command.subprocess, "run",
-                        lambda argv, env: calls.append(argv) or subprocess.CompletedProcess(argv, 3))
+    monkeypatch.setattr(study_command, "run_child", lambda argv, env: calls.append(argv) or 3)
     assert cli.main(["study", "--dir", str(study)]) == 3
     assert len(calls) == 1 and "baseline seed 1 stopped (exit 3)" in capsys.readouterr().err
     assert cli.main(["study", "--dir", str(study), "--max-runs", "0"]) == 2

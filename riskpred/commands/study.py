@@ -13,7 +13,7 @@ from riskpred.commands import check_device
 from riskpred.report.study import STUDY_SEEDS
 from riskpred.risk.weights import SCHEMES
 
-STATUS_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours"]
+STATUS_COLUMNS = ["scheme", "seed", "state", "running", "train_hours", "timed_epochs", "eval_hours"]
 
 
 def register(subparsers) -> None:
@@ -44,7 +44,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from riskpred.experiments.study_plan import pending_runs, train_arguments
-    from riskpred.report.study import study_progress, study_status
+    from riskpred.report.study import run_evaluated, run_folder, study_progress, study_status
+    from riskpred.training.run_lock import held_elsewhere
 
     check_device(args.device)
     if args.max_runs is not None and args.max_runs < 1:
@@ -59,12 +60,18 @@ def run(args: argparse.Namespace) -> int:
             if (args.schemes is None or scheme in args.schemes) and (args.seeds is None or seed in args.seeds)]
     if args.status or not todo:
         return 0
-    todo = [run for run in todo if not _held(study_dir, *run)]
-    for scheme, seed in todo[:args.max_runs]:
+    launched = 0
+    for scheme, seed in todo:
+        if args.max_runs is not None and launched == args.max_runs:
+            break
+        folder = run_folder(study_dir, scheme, seed)  # checked as each run comes up: another process may share the work
+        if held_elsewhere(folder) or run_evaluated(folder):
+            print(f"riskpred study: {scheme} seed {seed} is trained by another process; skipped", flush=True)
+            continue
         argv = train_arguments(study_dir, scheme, seed, args.device)
         print(f"riskpred study: {scheme} seed {seed}: riskpred {' '.join(argv)}", flush=True)
-        child = subprocess.run([sys.executable, "-m", "riskpred", *argv], env=_child_environment(args.threads))
-        code = child.returncode
+        code = run_child(argv, _child_environment(args.threads))
+        launched += 1
         if code:
             print(f"riskpred study: {scheme} seed {seed} stopped (exit {code}); the same command resumes it",
                   file=sys.stderr)
@@ -72,16 +79,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _held(study_dir: Path, scheme: str, seed: int) -> bool:
-    """Whether another process trains this run now (a second ``riskpred study``
-    beside this one): it is left to that process."""
-    from riskpred.report.study import run_folder
-    from riskpred.training.run_lock import held_elsewhere
-
-    if held_elsewhere(run_folder(study_dir, scheme, seed)):
-        print(f"riskpred study: {scheme} seed {seed} is being trained by another process; skipped", flush=True)
-        return True
-    return False
+def run_child(argv: list[str], env: dict[str, str]) -> int:
+    """Run ``riskpred ARGV`` as its own process with this Python; its exit status."""
+    return subprocess.run([sys.executable, "-m", "riskpred", *argv], env=env).returncode
 
 
 def _child_environment(threads: int) -> dict[str, str]:

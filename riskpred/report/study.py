@@ -19,6 +19,7 @@ from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_veloci
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.risk.weights import SCHEMES
 from riskpred.training.config import TrainConfig
+from riskpred.training.run_lock import held_elsewhere
 
 STUDY_SEEDS = (0, 1, 2)
 
@@ -28,11 +29,17 @@ def run_folder(study_dir: str | Path, scheme: str, seed: int) -> Path:
     return Path(study_dir) / scheme.replace("+", "_plus_") / f"seed{seed}"
 
 
+def run_evaluated(folder: str | Path) -> bool:
+    """Whether the run in ``folder`` is evaluated: its ``metrics.json`` and result table exist."""
+    return (Path(folder) / "metrics.json").is_file() and (Path(folder) / RESULT_FILE).is_file()
+
+
 def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
                  seeds: tuple[int, ...] = STUDY_SEEDS) -> pd.DataFrame:
     """One row per planned run (scheme, seed): ``epochs`` trained of
     ``planned`` (the run's resolved config; NaN before it started),
-    ``evaluated`` (its ``metrics.json`` and result table exist),
+    ``evaluated`` (its ``metrics.json`` and result table exist), ``running``
+    (a ``riskpred train`` holds its folder now, ``training.run_lock``),
     ``train_hours`` the wall-clock hours of its epochs where they were
     recorded, over ``timed_epochs`` of them (segments recorded before the
     seconds were lack them), ``eval_hours`` the wall-clock hours of its
@@ -49,11 +56,11 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
             segments = log.get("segments", [])
             timed = [s for s in segments if "train_seconds" in s]
             epochs = len(log.get("epoch_losses", []))
-            evaluated = (folder / "metrics.json").is_file() and (folder / RESULT_FILE).is_file()
+            evaluated = run_evaluated(folder)
             evaluation = _read(folder / "metrics.json").get("evaluation", {}) if evaluated else {}
             last = segments[-1] if segments else {}
             rows.append({"scheme": scheme, "seed": seed, "epochs": epochs, "planned": planned,
-                         "evaluated": evaluated,
+                         "evaluated": evaluated, "running": held_elsewhere(folder),
                          "train_hours": sum(s["train_seconds"] for s in timed) / 3600 if timed else np.nan,
                          "timed_epochs": sum(s["last_epoch"] - s["first_epoch"] + 1 for s in timed),
                          "eval_hours": evaluation["seconds"] / 3600 if "seconds" in evaluation else np.nan,
