@@ -236,3 +236,19 @@ def test_batch_stride_yields_every_kth_batch_of_the_whole_pass():
         torch.testing.assert_close(a.rotation_deg, b.rotation_deg, rtol=0, atol=0)
     with pytest.raises(ValueError, match="batch_stride"):
         next(iterate_batches([scene], "PEDESTRIAN", cfg, batch_stride=0))
+
+
+def test_frequency_multiplier_summary_counts_the_repeated_curvy_tracks():
+    from riskpred.report.dataset import frequency_multiplier_summary
+
+    arc = np.stack([10 * np.cos(np.linspace(0, 2.5, T)), 10 * np.sin(np.linspace(0, 2.5, T))], -1) + 50
+    scene = make_scene([(0, line(0, 0, 5, 0)), (0, line(0, 9, 5, 0)), (0, arc)], ["VEHICLE"] * 3)
+    scene.curvature[:], scene.track_length[:] = [0.0, 0.0, 0.5], [27.5, 27.5, 25.0]
+    config = DataConfig(map_node_types=())
+    table = frequency_multiplier_summary([scene], config)
+    per_track = len(ExampleBuilder([scene], "VEHICLE", config).index()) // 3
+    assert table.loc["multiplier 1", "tracks"] == 2 and table.loc["repeated (curvy)", "tracks"] == 1
+    assert table.loc["repeated (curvy)", "max multiplier"] == 3 * (3 // 1)  # the third track, the first curvy one
+    assert table.loc["multiplier 1", "examples without"] == table.loc["multiplier 1", "examples with"] == 2 * per_track
+    assert table.loc["repeated (curvy)", "examples with"] == 9 * per_track
+    assert table["share with"].tolist() == [2 / 11, 9 / 11]

@@ -1,5 +1,6 @@
 """What a dataset holds: the loading report as tables, vehicle-track speeds
-with the stationary and high-speed shares, and whole-map views.
+with the stationary and high-speed shares, what the frequency multiplier makes
+of the vehicle training examples, and whole-map views.
 
 Speeds are the norm of the (smoothed) velocity in m/s; the stationary share
 counts tracks whose maximum speed is exactly 0, i.e. tracks frozen by the
@@ -14,7 +15,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from riskpred.data.config import NODE_TYPE_IDS
+from riskpred.data.config import NODE_TYPE_IDS, DataConfig, nuscenes_config
 from riskpred.data.scenes import SceneArrays
 
 HIGH_SPEED_MPS = 14.0
@@ -61,6 +62,38 @@ def speed_shares(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS) -> pd
     per_map.loc["all"] = shares(tracks)
     per_map["vehicle tracks"] = per_map["vehicle tracks"].astype(int)
     return per_map
+
+
+def frequency_multiplier_summary(scenes: Sequence[SceneArrays], config: DataConfig | None = None) -> pd.DataFrame:
+    """What Trajectron++'s node frequency multiplier (``data.examples.frequency_multipliers``,
+    the paper's training setting) makes of the vehicle training examples of
+    ``scenes``: one row for the tracks it leaves alone (multiplier 1) and one
+    for those it repeats (the curvy ones), with their tracks, smallest / median
+    / largest multiplier, examples without and with the multiplier, and each
+    row's share of the examples with it. Its counters grow with the tracks seen,
+    so the fewer curvy tracks a dataset has, the more often each is repeated."""
+    from riskpred.data.examples import example_index, frequency_multipliers
+
+    config = config or nuscenes_config()
+    plain = example_index(scenes, "VEHICLE", config)
+    mults = frequency_multipliers(scenes, config)
+    per_example = np.array([mults[k][a] for k, a in zip(plain.scene_index, plain.agent_index)], np.int64)  # [E]
+    tracks = np.concatenate([m[(sc.agent_type == NODE_TYPE_IDS["VEHICLE"]) & ~sc.is_robot]
+                             for m, sc in zip(mults, scenes)]) if scenes else np.zeros(0, np.int64)
+    rows = {}
+    for name, track_mask, example_mask in (("multiplier 1", tracks == 1, per_example == 1),
+                                           ("repeated (curvy)", tracks > 1, per_example > 1)):
+        chosen = tracks[track_mask]
+        rows[name] = {"tracks": int(track_mask.sum()),
+                      "min multiplier": int(chosen.min()) if chosen.size else 0,
+                      "median multiplier": float(np.median(chosen)) if chosen.size else 0.0,
+                      "max multiplier": int(chosen.max()) if chosen.size else 0,
+                      "examples without": int(example_mask.sum()),
+                      "examples with": int(per_example[example_mask].sum())}
+    table = pd.DataFrame.from_dict(rows, orient="index").rename_axis("vehicle tracks")
+    total = table["examples with"].sum()
+    table["share with"] = table["examples with"] / total if total else 0.0
+    return table
 
 
 def plot_track_speeds(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS, bins: int = 40) -> Figure:
