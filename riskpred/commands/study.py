@@ -10,13 +10,14 @@ from pathlib import Path
 
 from riskpred import paths
 from riskpred.commands import check_device
-from riskpred.report.study import STUDY_SEEDS
-from riskpred.risk.weights import SCHEMES
 
 STATUS_COLUMNS = ["scheme", "seed", "state", "running", "train_hours", "timed_epochs", "eval_hours"]
 
 
 def register(subparsers) -> None:
+    from riskpred.report.study import STUDY_SEEDS
+    from riskpred.risk.weights import SCHEMES
+
     parser = subparsers.add_parser(
         "study", help="the study's status; train and evaluate its remaining runs one after the other",
         description="Print every planned run of the study (4 schemes x seeds 0, 1, 2): its state and the hours "
