@@ -252,3 +252,16 @@ def test_frequency_multiplier_summary_counts_the_repeated_curvy_tracks():
     assert table.loc["multiplier 1", "examples without"] == table.loc["multiplier 1", "examples with"] == 2 * per_track
     assert table.loc["repeated (curvy)", "examples with"] == 9 * per_track
     assert table["share with"].tolist() == [2 / 11, 9 / 11]
+
+
+def test_vehicle_tracks_are_classed_ego_stationary_curvy_or_straight():
+    from riskpred.report.dataset import vehicle_track_classes
+
+    arc = np.stack([10 * np.cos(np.linspace(0, 2.5, T)), 10 * np.sin(np.linspace(0, 2.5, T))], -1) + 50
+    tracks = [(0, line(0, 0, 5, 0)), (0, arc), (0, line(0, 9, 0, 0)), (0, line(0, 20, 5, 0)), (0, line(0, 30, 1, 0))]
+    scene = make_scene(tracks, ["VEHICLE"] * 4 + ["PEDESTRIAN"], robot=np.array([False, False, False, True, False]))
+    scene.curvature[:], scene.track_length[:] = [0.0, 0.5, 0.0, 0.0, 0.0], [27.5, 25.0, 0.0, 0.0, 5.5]
+    scene.stationary[:] = [False, False, True, False, False]
+    classes = vehicle_track_classes([scene], DataConfig(map_node_types=()))
+    assert classes[["agent", "track_class"]].values.tolist() == [
+        ["0", "straight"], ["1", "curvy"], ["2", "stationary"], ["3", "ego"]]

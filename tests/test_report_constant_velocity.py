@@ -53,3 +53,22 @@ def test_the_verdict_needs_the_whole_interval_on_one_side():
     assert cv_verdict(0.01, 0.3) == "loses"
     assert cv_verdict(-0.3, 0.0) == "not resolved"
     assert cv_verdict(float("nan"), float("nan")) == "not resolved"
+
+
+def test_by_a_label_pooled_over_seeds_with_the_median_and_the_share_worse():
+    from riskpred.report.constant_velocity import versus_constant_velocity_by
+
+    table = _table({("baseline", 0, "VEHICLE"): -1.0, ("baseline", 1, "VEHICLE"): -1.0}, n=200, noise=0.0)
+    table["track_class"] = np.where(np.arange(len(table)) % 2 == 0, "curvy", "straight")
+    # the straight examples: most of them a little worse, a few far better: a mean that beats, a median that loses
+    straight = table["track_class"] == "straight"
+    offsets = np.where(np.arange(straight.sum()) % 5 == 0, -4.0, 0.5)
+    table.loc[straight, "fde_ml"] = table.loc[straight, "fde_cv"] + offsets
+    rows = versus_constant_velocity_by(table, "track_class").set_index("track_class")
+    assert rows["seeds"].tolist() == [2, 2] and rows["examples"].tolist() == [200, 200]  # 100 per seed at 3 s
+    assert rows.loc["curvy", "verdict"] == "beats" and rows.loc["curvy", "share_worse"] == 0.0
+    assert rows.loc["straight", "difference"] == pytest.approx(0.2 * -4.0 + 0.8 * 0.5)
+    assert rows.loc["straight", "median_difference"] == pytest.approx(0.5)
+    assert rows.loc["straight", "share_worse"] == 0.8
+    with pytest.raises(ValueError, match="track_class"):
+        versus_constant_velocity_by(table.drop(columns="track_class"), "track_class")

@@ -64,6 +64,31 @@ def speed_shares(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS) -> pd
     return per_map
 
 
+TRACK_CLASSES = ("ego", "stationary", "curvy", "straight")
+
+
+def vehicle_track_classes(scenes: Sequence[SceneArrays], config: DataConfig | None = None) -> pd.DataFrame:
+    """One row per vehicle track (scene, agent, ``track_class``): ``ego`` (the
+    recording vehicle, which the model also predicts and the smoother leaves
+    alone), ``stationary`` (frozen by the stationary rule), ``curvy`` (a moving
+    track the frequency multiplier would repeat: curvature above
+    ``config.curvature_medium``) or ``straight``; with its curvature and path
+    length (m). The classes by which a vehicle's prediction is read against
+    constant velocity (``report.constant_velocity.versus_constant_velocity_by``)."""
+    config = config or nuscenes_config()
+    parts = []
+    for scene in scenes:
+        rows = np.nonzero(scene.agent_type == NODE_TYPE_IDS["VEHICLE"])[0]
+        moving = scene.track_length[rows] > config.stationary_path_length
+        curvy = moving & (scene.curvature[rows] > config.curvature_medium)
+        track_class = np.select([scene.is_robot[rows], scene.stationary[rows], curvy], list(TRACK_CLASSES[:3]),
+                                TRACK_CLASSES[3])
+        parts.append(pd.DataFrame({"scene": scene.name, "agent": scene.agent_id[rows], "track_class": track_class,
+                                   "curvature": scene.curvature[rows], "track_length": scene.track_length[rows]}))
+    columns = ["scene", "agent", "track_class", "curvature", "track_length"]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=columns)
+
+
 def frequency_multiplier_summary(scenes: Sequence[SceneArrays], config: DataConfig | None = None) -> pd.DataFrame:
     """What Trajectron++'s node frequency multiplier (``data.examples.frequency_multipliers``,
     the paper's training setting) makes of the vehicle training examples of
