@@ -265,3 +265,19 @@ def test_vehicle_tracks_are_classed_ego_stationary_curvy_or_straight():
     classes = vehicle_track_classes([scene], DataConfig(map_node_types=()))
     assert classes[["agent", "track_class"]].values.tolist() == [
         ["0", "straight"], ["1", "curvy"], ["2", "stationary"], ["3", "ego"]]
+
+
+def test_latent_batches_as_trained_are_rotated_and_repeat_the_curvy_tracks():
+    from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches
+
+    arc = np.stack([10 * np.cos(np.linspace(0, 2.5, T)), 10 * np.sin(np.linspace(0, 2.5, T))], -1) + 50
+    scene = make_scene([(0, line(0, 0, 5, 0)), (0, arc)], ["VEHICLE", "VEHICLE"])
+    scene.curvature[:], scene.track_length[:] = [0.0, 0.5], [27.5, 25.0]
+    config, data = LatentDiagnosticsConfig(horizon=2), DataConfig(map_node_types=())
+    plain = latent_batches([scene], "VEHICLE", config, max_batches=100, batch_size=4, data_config=data)
+    trained = latent_batches([scene], "VEHICLE", config, max_batches=100, batch_size=4, data_config=data,
+                             as_trained=True)
+    agents = [torch.cat([b.agent_index for b in batches]) for batches in (plain, trained)]
+    assert (agents[0] == 1).sum() == (agents[0] == 0).sum()  # each example once
+    assert (agents[1] == 1).sum() == 6 * (agents[1] == 0).sum()  # the arc's multiplier: 3 * (2 // 1)
+    assert all((b.rotation_deg == 0).all() for b in plain) and any((b.rotation_deg != 0).any() for b in trained)

@@ -37,6 +37,9 @@ def register(subparsers) -> None:
     parser.add_argument("--max-batches", type=int, default=4, help="batches of --batch-size examples")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0, help="which examples are drawn")
+    parser.add_argument("--as-trained", action="store_true",
+                        help="draw the examples as the paper's training does: rotation augmentation and the "
+                             "frequency multiplier's repeats (default: each example once, unrotated)")
     add_device_arguments(parser)
     parser.add_argument("--csv", default=None, help="also write the per-example table (all runs) here")
     parser.set_defaults(func=run)
@@ -58,14 +61,16 @@ def run(args: argparse.Namespace) -> int:
     train_split, test_split = experiment_splits(root, version)
     scenes, _ = load_scenes(root, version, train_split if args.split == "train" else test_split)
     batches = [b.to(args.device) for b in
-               latent_batches(scenes, args.node_type, config, args.max_batches, args.batch_size, args.seed)]
+               latent_batches(scenes, args.node_type, config, args.max_batches, args.batch_size, args.seed,
+                              as_trained=args.as_trained)]
     tables = []
     for directory, model, checkpoint in models:
         model = model.to(args.device)
         table = latent_diagnostics(model, batches, config)
         table.insert(0, "run", str(directory))
         tables.append(table)
-        print(f"\n{directory} ({checkpoint.name}), {args.split} split, FDE after {args.horizon} steps "
+        drawn = " drawn as trained (augmented, frequency multiplier)" if args.as_trained else ""
+        print(f"\n{directory} ({checkpoint.name}), {args.split} split{drawn}, FDE after {args.horizon} steps "
               f"({args.horizon * model.cfg.dt:g} s):")
         with pd.option_context("display.width", 200, "display.max_columns", 20, "display.precision", 3):
             print(summarize_latent(table.drop(columns="run"), model.cfg.K ** model.cfg.N))

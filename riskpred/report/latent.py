@@ -134,16 +134,19 @@ def summarize_latent(table: pd.DataFrame, num_latent_values: int = 25) -> pd.Dat
 
 def latent_batches(scenes: Sequence[SceneArrays], node_type: str, config: LatentDiagnosticsConfig,
                    max_batches: int = 4, batch_size: int = 256, seed: int = 0,
-                   data_config: DataConfig | None = None) -> list[Batch]:
+                   data_config: DataConfig | None = None, as_trained: bool = False) -> list[Batch]:
     """The first ``max_batches`` shuffled batches of ``node_type`` examples with
-    ``config.horizon`` future steps (no augmentation): a fixed sample that
-    every compared model sees."""
+    ``config.horizon`` future steps: a fixed sample that every compared model
+    sees. Without augmentation by default; ``as_trained`` draws them as the
+    paper's training does, rotated and with the frequency multiplier's repeats
+    (the distribution a trained model was fitted to, not the data's own)."""
     if max_batches < 1:
         raise ValueError(f"latent_batches: max_batches must be >= 1, got {max_batches}")
     data_config = dataclasses.replace(data_config or nuscenes_config(), prediction_horizon=config.horizon)
     return list(itertools.islice(
         iterate_batches(scenes, node_type, data_config, batch_size=batch_size, shuffle=True, seed=seed,
-                        min_future=config.horizon), max_batches))
+                        min_future=config.horizon, augment=as_trained, frequency_multiplier=as_trained),
+        max_batches))
 
 
 def compare_latent(models: Mapping[str, Trajectron], batches: Sequence[Batch],
