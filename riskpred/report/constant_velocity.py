@@ -68,7 +68,7 @@ def versus_constant_velocity_by(table: pd.DataFrame, column: str, horizon_s: flo
     at = _at_horizon(table, horizon_s)
     rows = []
     for (scheme, node_type, value), group in at.groupby(["scheme", "node_type", column], sort=True):
-        diff = group["fde_ml"].to_numpy() - group["fde_cv"].to_numpy()
+        diff = paired_difference(group, "fde_ml", "fde_cv")
         rows.append({"scheme": scheme, "node_type": node_type, column: value,
                      "seeds": group["seed"].nunique(),
                      **_paired(group, f"cv/{scheme}/{node_type}/{column}={value}/{horizon_s}", config),

@@ -102,7 +102,9 @@ def frequency_multiplier_summary(scenes: Sequence[SceneArrays], config: DataConf
     config = config or nuscenes_config()
     plain = example_index(scenes, "VEHICLE", config)
     mults = frequency_multipliers(scenes, config)
-    per_example = np.array([mults[k][a] for k, a in zip(plain.scene_index, plain.agent_index)], np.int64)  # [E]
+    offsets = np.cumsum([0] + [len(m) for m in mults])[:-1]  # each scene's first row in the concatenated agents
+    per_example = np.concatenate(mults)[offsets[plain.scene_index] + plain.agent_index] if mults else \
+        np.zeros(0, np.int64)  # [E] the multiplier of each example's track
     tracks = np.concatenate([m[(sc.agent_type == NODE_TYPE_IDS["VEHICLE"]) & ~sc.is_robot]
                              for m, sc in zip(mults, scenes)]) if scenes else np.zeros(0, np.int64)
     rows = {}
