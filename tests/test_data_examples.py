@@ -281,3 +281,50 @@ def test_latent_batches_as_trained_are_rotated_and_repeat_the_curvy_tracks():
     assert (agents[0] == 1).sum() == (agents[0] == 0).sum()  # each example once
     assert (agents[1] == 1).sum() == 6 * (agents[1] == 0).sum()  # the arc's multiplier: 3 * (2 // 1)
     assert all((b.rotation_deg == 0).all() for b in plain) and any((b.rotation_deg != 0).any() for b in trained)
+
+
+def test_skip_leaves_out_the_first_batches_of_the_pass_unbuilt(monkeypatch):
+    scene = make_scene([(0, line(0, 0, 1, 0)), (0, line(0, 3, 1, 0)), (2, line(3, 0, 0, 1, 10))], ["PEDESTRIAN"] * 3)
+    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
+    kwargs = dict(batch_size=2, shuffle=True, seed=5, augment=True, prefetch=1)
+    whole = list(iterate_batches([scene], "PEDESTRIAN", cfg, **kwargs))
+    built = []
+    builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
+    build = builder.build
+    monkeypatch.setattr(builder, "build", lambda *a: built.append(1) or build(*a))
+    rest = iterate_batches([scene], "PEDESTRIAN", cfg, builder=builder, skip=3, **kwargs)
+    assert len(rest) == len(whole) - 3 > 1
+    rest = list(rest)
+    assert len(built) == len(rest)  # the skipped batches were never built
+    for a, b in zip(whole[3:], rest):
+        assert torch.equal(a.agent_index, b.agent_index) and torch.equal(a.timestep, b.timestep)
+        torch.testing.assert_close(a.rotation_deg, b.rotation_deg, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="skip: expected >= 0, got -1"):
+        iterate_batches([scene], "PEDESTRIAN", cfg, skip=-1)
+
+
+@pytest.mark.parametrize("start", [0, 2, 5, 6])
+def test_a_training_epoch_resumed_at_a_batch_gives_the_rest_of_the_epoch(start):
+    """The study's epoch stream, the PEDESTRIAN batches then the VEHICLE ones:
+    started at its ``start``-th batch (within either node type's), it gives the
+    whole epoch's batches from there on."""
+    from riskpred.experiments.config import ExperimentConfig
+    from riskpred.experiments.study import _train_batches
+
+    tracks = [(0, line(0, 0, 1, 0)), (0, line(0, 3, 1, 0)), (2, line(3, 0, 0, 1, 10)), (0, line(9, 0, 4, 0)),
+              (1, line(9, 6, 4, 1, 11))]
+    scene = make_scene(tracks, ["PEDESTRIAN"] * 3 + ["VEHICLE"] * 2)
+    data_config = DataConfig(node_types=("PEDESTRIAN", "VEHICLE"), map_node_types=())
+    cfg = ExperimentConfig(node_types=("PEDESTRIAN", "VEHICLE"), batch_size=2, seed=3, scheme="baseline")
+    builders = {nt: ExampleBuilder([scene], nt, data_config) for nt in cfg.node_types}
+    epoch = _train_batches([scene], {}, data_config, cfg, builders)
+    whole = list(epoch(2))
+    assert {b.node_type for b in whole[:3]} == {"PEDESTRIAN"} and whole[-1].node_type == "VEHICLE"
+    rest = epoch(2, start)
+    assert len(rest) == len(whole) - start
+    rest = list(rest)
+    assert len(rest) == len(whole) - start
+    for a, b in zip(whole[start:], rest):
+        assert a.node_type == b.node_type and torch.equal(a.agent_index, b.agent_index)
+        assert torch.equal(a.timestep, b.timestep) and torch.equal(a.weight, b.weight)
+        torch.testing.assert_close(a.rotation_deg, b.rotation_deg, rtol=0, atol=0)

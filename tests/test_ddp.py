@@ -22,6 +22,7 @@ import torch
 import torch.multiprocessing as mp
 from model_factory import make_batch
 from test_data_examples import line, make_scene
+from test_train import Interrupted, _interrupted_after
 
 from riskpred.data.config import DataConfig
 from riskpred.data.examples import ExampleBuilder, iterate_batches
@@ -104,14 +105,22 @@ def _worker(rank: int, port: int, tmp: str, jobs: list) -> None:
     paths.atomic_write = recording_write
     distributed.init_from_env("cpu")
     try:
-        for name, kind, epochs in jobs:
+        for name, kind, epochs, *stop in jobs:  # stop: (steps after which both ranks stop), or (None,)
             cfg = _model_config(kind)
             decoder_module.torch = torch if kind == "dropout" else _TorchWithoutNoise()
             model = _fresh_model(cfg, kind)
             shares = [distributed.shard_batch(b, rank, WORLD) for b in _global_batches(cfg, kind)]
             written.clear()
-            result = train(model, shares, TrainConfig(epochs=epochs, seed=7), Path(tmp) / name, progress=False)
-            torch.save({"state": model.state_dict(), "history": result.epoch_losses, "written": list(written)},
+            options = {"partial_every": 1} if stop else {}
+            if stop:
+                shares = _interrupted_after(shares, stop[0] if stop[0] is not None else 10**6)
+            try:
+                result = train(model, shares, TrainConfig(epochs=epochs, seed=7), Path(tmp) / name, progress=False,
+                               **options)
+            except Interrupted:
+                continue
+            torch.save({"state": model.state_dict(), "history": result.epoch_losses, "written": list(written),
+                        "segments": result.segments},
                        Path(tmp) / f"{name}.rank{rank}.pt")
     finally:
         distributed.shutdown()
@@ -138,8 +147,9 @@ def runs(tmp_path_factory):
     """2-process runs: the no-dropout comparisons, a 3-epoch dropout run, and a
     1-epoch run resumed to 3 epochs by a fresh pair of processes."""
     tmp = tmp_path_factory.mktemp("ddp")
-    _spawn(tmp, [("batch", "batch", 2), ("weights", "weights", 2), ("full", "dropout", 3), ("resumed", "dropout", 1)])
-    _spawn(tmp, [("resumed", "dropout", 3)])
+    _spawn(tmp, [("batch", "batch", 2), ("weights", "weights", 2), ("full", "dropout", 3), ("resumed", "dropout", 1),
+                 ("partial", "dropout", 3, 4)])
+    _spawn(tmp, [("resumed", "dropout", 3), ("partial", "dropout", 3, None)])
     return tmp
 
 
@@ -174,12 +184,17 @@ def test_only_rank_zero_writes_and_checkpoint_has_every_rank_rng(runs):
     assert log["epoch_losses"] == _result(runs, "full", 0)["history"]
 
 
-def test_resume_under_two_processes_continues_identically(runs):
+@pytest.mark.parametrize("name", ["resumed", "partial"])
+def test_resume_under_two_processes_continues_identically(runs, name):
+    """From the epoch file of epoch 1, and from the partial checkpoint after
+    the first batch of epoch 2 (every rank's random state restored)."""
     for rank in range(WORLD):
-        full, resumed = _result(runs, "full", rank), _result(runs, "resumed", rank)
+        full, resumed = _result(runs, "full", rank), _result(runs, name, rank)
         assert resumed["history"] == full["history"]
         for k, v in full["state"].items():
             assert torch.equal(v, resumed["state"][k]), k
+        # where the resuming pair began: after epoch 1, or after the 4th batch (the 1st of epoch 2)
+        assert resumed["segments"][-1].get("start_batch") == (1 if name == "partial" else None)
     assert torch.equal(_result(runs, "full", 0)["state"]["node_models.VEHICLE.annealer_step"],
                        torch.tensor(3))
 

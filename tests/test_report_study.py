@@ -6,6 +6,7 @@ import pandas as pd
 import pytest
 
 from riskpred import paths
+from riskpred.experiments.study_plan import pending_runs
 from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import (
     evaluated_results,
@@ -15,7 +16,7 @@ from riskpred.report.study import (
     study_summary,
     study_versus_constant_velocity,
 )
-from riskpred.training.checkpoints import load_checkpoint
+from riskpred.training.checkpoints import load_checkpoint, partial_file
 from riskpred.training.run_lock import exclusive_run
 
 
@@ -32,6 +33,27 @@ def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False,
         metrics = {"evaluation": {"seconds": eval_seconds}} if eval_seconds else {}
         (folder / "metrics.json").write_text(json.dumps(metrics))
         (folder / RESULT_FILE).write_bytes(b"")
+
+
+def test_a_run_saved_within_an_epoch_counts_the_share_it_trained(tmp_path):
+    """Epochs 1-6 and 40 % of epoch 7 by one invocation (its partial
+    checkpoint's segment), 30 % more of epoch 7 by the one that resumed it."""
+    _run(tmp_path, "baseline", 1, 6)
+    log_path = run_folder(tmp_path, "baseline", 1) / "checkpoints" / "train_log.json"
+    segments = [{"first_epoch": 1, "last_epoch": 7, "stop_batch": 400, "epoch_batches": 1000, "train_seconds": 6.4},
+                {"first_epoch": 7, "start_batch": 400, "last_epoch": 7, "stop_batch": 700, "epoch_batches": 1000,
+                 "train_seconds": 0.3}]
+    log_path.write_text(json.dumps({"epoch_losses": [{"VEHICLE": 1.0}] * 6, "segments": segments}))
+    _run(tmp_path, "location_risk", 0, 0)
+    (run_folder(tmp_path, "location_risk", 0) / "checkpoints" / "train_log.json").write_text(json.dumps(
+        {"epoch_losses": [], "segments": [{"first_epoch": 1, "last_epoch": 1, "stop_batch": 100,
+                                           "epoch_batches": 1000, "train_seconds": 1.0}]}))
+    status = study_status(tmp_path).set_index(["scheme", "seed"])
+    assert status.loc[("baseline", 1), "state"] == "training: 6 of 12 epochs, 70 % of epoch 7"
+    assert status.loc[("baseline", 1), "timed_epochs"] == pytest.approx(6.7)
+    assert status.loc[("location_risk", 0), "state"] == "training: 0 of 12 epochs, 10 % of epoch 1"
+    assert pending_runs(status.reset_index())[:2] == [("location_risk", 0), ("baseline", 1)]
+    assert "6.8 epochs whose time was recorded took 0.0 h" in study_summary(status.reset_index(), "s", "q")
 
 
 def test_status_of_runs_in_every_state(tmp_path):
@@ -81,6 +103,13 @@ def test_the_committed_study_is_consistent():
         assert [f.name for f in files] == [f"epoch_{row.epochs:04d}.pt"]  # only the newest is committed
         state = load_checkpoint(files[0])
         assert state["epoch"] == row.epochs and row.planned == 12 and state["config"]["train"]["seed"] == row.seed
+    for row in status.itertuples():  # a run saved within an epoch: its partial checkpoint continues the newest
+        partial = partial_file(run_folder(study, row.scheme, row.seed) / "checkpoints")
+        if partial.is_file():
+            state = load_checkpoint(partial)
+            last = json.loads((partial.parent / "train_log.json").read_text())["segments"][-1]
+            assert state["epoch"] == row.epochs and state["within"]["batches"] == last["stop_batch"]
+            assert state["config"]["train"]["seed"] == row.seed and not row.evaluated
 
 
 def test_the_evaluated_runs_are_checked_against_constant_velocity(tmp_path):

@@ -6,7 +6,14 @@ import torch
 from model_factory import tiny_training
 
 from riskpred.model.config import ModelConfig
-from riskpred.training.checkpoints import checkpoint_path, latest_checkpoint, load_checkpoint
+from riskpred.training.checkpoints import (
+    checkpoint_path,
+    latest_checkpoint,
+    load_checkpoint,
+    partial_file,
+    resume_point,
+    segment_epochs,
+)
 from riskpred.training.config import TrainConfig
 from riskpred.training.loop import train
 
@@ -127,3 +134,77 @@ def test_a_checkpoint_without_recorded_data_resumes_with_a_warning(tmp_path):
         res = train(model, batches, TrainConfig(epochs=2, seed=0), tmp_path, progress=False,
                     data={"scene": "eth"})
     assert load_checkpoint(res.last_checkpoint)["data"] == {"scene": "eth"}
+
+
+class Interrupted(Exception):
+    """The process ending in the middle of an epoch."""
+
+
+def _interrupted_after(batches, count):
+    """``batches`` as a function ``(epoch, start)`` that ends the run after ``count`` batches in all."""
+    done = []
+
+    def epoch_batches(epoch, start=0):
+        for batch in batches[start:]:
+            if len(done) == count:
+                raise Interrupted
+            done.append((epoch, start))
+            yield batch
+
+    return epoch_batches
+
+
+@pytest.mark.parametrize("stop_after", [4, 5, 7])
+def test_a_resume_within_an_epoch_equals_uninterrupted(tmp_path, stop_after):
+    """Three batches an epoch, a partial checkpoint after every one: a run that
+    ends after ``stop_after`` batches (within epoch 2 or 3) resumes from the
+    batch after its last partial checkpoint, and ends where the uninterrupted run does."""
+    model_a, batches = tiny_training()
+    res_a = train(model_a, batches, TrainConfig(epochs=3, seed=7), tmp_path / "a", progress=False)
+
+    model_b, _ = tiny_training()
+    with pytest.raises(Interrupted):
+        train(model_b, _interrupted_after(batches, stop_after), TrainConfig(epochs=3, seed=7), tmp_path / "b",
+              progress=False, partial_every=1, provenance={"commit": "x"})
+    partial = partial_file(tmp_path / "b" / "checkpoints")
+    state = load_checkpoint(partial)
+    assert state["epoch"] == (stop_after - 1) // 3 and state["within"]["batches"] == (stop_after - 1) % 3 + 1
+    model_c, _ = tiny_training()
+    torch.manual_seed(999)
+    res_c = train(model_c, _interrupted_after(batches, 100), TrainConfig(epochs=3, seed=7), tmp_path / "b",
+                  progress=False, partial_every=1, provenance={"commit": "y"})
+    assert res_c.epoch_losses == res_a.epoch_losses
+    sa, sc = model_a.state_dict(), model_c.state_dict()
+    for n in sa:
+        assert torch.equal(sa[n], sc[n]), n
+    assert not partial.exists()  # the last epoch's file replaced it
+    # the interrupted invocation's segment stops within its epoch, the resuming one starts there
+    first, second = res_c.segments
+    resumed_in = (stop_after - 1) // 3 + 1
+    assert (first["commit"], first["first_epoch"], first["last_epoch"], first["stop_batch"]) == (
+        "x", 1, resumed_in, state["within"]["batches"])
+    assert (second["commit"], second["first_epoch"], second["start_batch"], second["last_epoch"]) == (
+        "y", resumed_in, state["within"]["batches"], 3)
+    assert sum(segment_epochs(s) for s in res_c.segments) == 3.0  # no batch counts: whole epochs
+
+
+def test_a_partial_checkpoint_older_than_the_newest_epoch_is_passed_over(tmp_path, capsys):
+    model, batches = tiny_training()
+    train(model, batches, TrainConfig(epochs=1, seed=0), tmp_path, progress=False, partial_every=1)
+    folder = tmp_path / "checkpoints"
+    assert not partial_file(folder).exists()
+    stale = load_checkpoint(folder / "epoch_0001.pt")
+    stale.update(epoch=0, within={"batches": 2, "loss_sums": {"PEDESTRIAN": 1.0}, "loss_counts": {"PEDESTRIAN": 2}})
+    torch.save(stale, partial_file(folder))  # as left by a crash between the epoch file and the removal
+    path, state = resume_point(folder, "cpu")
+    assert path.name == "epoch_0001.pt" and "within" not in state
+    partial_file(folder).write_bytes(b"not a checkpoint")
+    assert resume_point(folder, "cpu")[0].name == "epoch_0001.pt"
+    assert "partial_epoch.pt: not a readable checkpoint" in capsys.readouterr().err
+
+
+def test_partial_every_must_be_a_positive_number_of_batches(tmp_path):
+    model, batches = tiny_training()
+    with pytest.raises(ValueError, match="partial_every: expected >= 1 batches, got 0"):
+        train(model, batches, TrainConfig(epochs=1, seed=0), tmp_path, progress=False, partial_every=0)
+    assert not tmp_path.joinpath("checkpoints").exists()

@@ -4,6 +4,7 @@ paths, a dataroot or split without scenes, a run with no example to train or
 evaluate; and a failed run leaves no half-written output folder behind."""
 from __future__ import annotations
 
+import pandas as pd
 import pytest
 import torch
 
@@ -76,7 +77,8 @@ def train_args(dataroot, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("option,value", [("--batch-size", "-5"), ("--batch-size", "0"), ("--epochs", "0"),
                                           ("--kde-samples", "0"), ("--train-stride", "0"),
-                                          ("--eval-stride", "-1"), ("--seed", "-1"), ("--seed", str(2**32))])
+                                          ("--eval-stride", "-1"), ("--seed", "-1"), ("--seed", str(2**32)),
+                                          ("--checkpoint-every", "-1")])
 def test_bad_numbers_are_refused_before_anything_is_written(option, value, train_args, tmp_path, capsys):
     assert cli.main(train_args + [option, value]) == 2
     line = refusal(capsys)
@@ -164,3 +166,40 @@ def test_a_failed_run_removes_the_folder_it_created_unless_an_epoch_finished(tra
         patch.setattr(experiment, "evaluate", broken)
         assert cli.main(train_args + ["--epochs", "2"]) == 2
     assert set(before) <= {p.relative_to(out) for p in out.rglob("*")}
+
+
+def test_a_run_stopped_within_an_epoch_resumes_there_to_the_uninterrupted_result(train_args, tmp_path, monkeypatch,
+                                                                                  capsys):
+    """Batches of 2 (several per epoch), a partial checkpoint after each: the
+    run fails after its third step; the folder stays (its partial checkpoint),
+    and the same command ends with the uninterrupted run's checkpoint and errors."""
+    import riskpred.training.loop as loop
+    from riskpred.training.checkpoints import load_checkpoint, partial_file
+
+    uninterrupted = [a if a != str(tmp_path / "run") else str(tmp_path / "whole") for a in train_args]
+    assert cli.main(uninterrupted + ["--batch-size", "2"]) == 0
+    step, steps = loop.train_step, []
+
+    def failing_after_three(*args, **kwargs):
+        if len(steps) == 3:
+            raise RuntimeError("stopped")
+        steps.append(1)
+        return step(*args, **kwargs)
+
+    args = train_args + ["--batch-size", "2", "--checkpoint-every", "1"]
+    with monkeypatch.context() as patch:
+        patch.setattr(loop, "train_step", failing_after_three)
+        assert cli.main(args) == 2
+    out = tmp_path / "run"
+    partial = partial_file(out / "checkpoints")
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "riskpred train: error: stopped"  # after the bar
+    assert partial.is_file()
+    assert load_checkpoint(partial)["within"]["batches"] == 3 and not list(out.rglob("epoch_*.pt"))
+    assert cli.main(args) == 0 and not partial.exists()
+    whole, resumed = (load_checkpoint(tmp_path / name / "checkpoints" / "epoch_0001.pt") for name in ("whole", "run"))
+    for name, value in whole["model"].items():
+        assert torch.equal(value, resumed["model"][name]), name
+    assert resumed["history"] == whole["history"]
+    assert [s.get("start_batch") for s in resumed["segments"]] == [None, 3]
+    tables = [pd.read_csv(tmp_path / name / "per_example.csv.gz") for name in ("whole", "run")]
+    pd.testing.assert_frame_equal(*tables)

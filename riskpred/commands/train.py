@@ -62,12 +62,19 @@ def register(subparsers) -> None:
                         help="cap torch, MKL and oneDNN at their AVX2 code (riskpred.numerics), as the tests do: "
                              "the evaluation then gives the same floats on any AVX2 or AVX-512 machine, so the "
                              "committed study's audit can require them (slower on AVX-512)")
+    parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, metavar="BATCHES",
+                        help="also save the epoch in progress after every this many of its batches (the "
+                             "partial_epoch.pt beside the epoch files), so that a run stopped within an epoch "
+                             f"resumes there, with the same result (default {DEFAULT_CHECKPOINT_EVERY}; 0: only "
+                             "at the end of each epoch)")
     add_tensorboard_argument(parser)
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
     parser.add_argument("--out", required=True, help="output folder")
     parser.set_defaults(func=run)
 
 
+# a few minutes of the sample city's VEHICLE batches on one CPU thread; a 3.8 MB file each time
+DEFAULT_CHECKPOINT_EVERY = 100
 POSITIVE_ARGUMENTS = ("epochs", "batch_size", "eval_batch_size", "kde_samples", "train_stride", "eval_stride")
 RUN_FILES = ("checkpoints", "heatmaps.npz", "metrics.json")  # what marks a folder as a run of this command
 
@@ -78,6 +85,8 @@ def check_arguments(args: argparse.Namespace) -> None:
     for name in POSITIVE_ARGUMENTS:
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')}: expected >= 1, got {getattr(args, name)}")
+    if args.checkpoint_every < 0:
+        raise ValueError(f"--checkpoint-every: expected >= 0 batches, got {args.checkpoint_every}")
     if not 0 <= args.seed < 2**32:
         raise ValueError(f"--seed: expected 0 <= seed < 2**32 (numpy's seed range), got {args.seed}")
     out = Path(args.out)
@@ -123,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
                 args.fresh = False  # rank 0 already discarded the earlier run before training
             metrics = run_experiment(args.dataroot, args.version, cfg, out, fresh=args.fresh,
                                      train_split=args.train_split, test_split=args.test_split,
-                                     tensorboard_dir=args.tensorboard)
+                                     tensorboard_dir=args.tensorboard, partial_every=args.checkpoint_every or None)
         except BaseException:
             if created and first_rank:
                 discard_unfinished(out)
@@ -135,8 +144,8 @@ def run(args: argparse.Namespace) -> int:
 
 def discard_unfinished(out: Path) -> None:
     """After a failed run that created ``out``: remove what it wrote, unless it
-    finished an epoch (then ``out`` is a run that the same command resumes)."""
-    if out.exists() and not any(out.rglob("epoch_*.pt")):
+    saved an epoch or a partial one (then ``out`` is a run that the same command resumes)."""
+    if out.exists() and not any(out.rglob("epoch_*.pt")) and not any(out.rglob("partial_epoch.pt")):
         shutil.rmtree(out, ignore_errors=True)
 
 
@@ -157,7 +166,8 @@ def _train_under_torchrun(args: argparse.Namespace, cfg) -> bool:
         if info.rank != 0:
             inputs = _training_inputs(args, cfg, write=False)
         train_scheme(*inputs, dataclasses.replace(cfg, device=device), Path(args.out) / "checkpoints",
-                     tensorboard_dir=args.tensorboard)  # rank 0 writes it
+                     tensorboard_dir=args.tensorboard,  # rank 0 writes it
+                     partial_every=args.checkpoint_every or None)
     return info.rank == 0
 
 

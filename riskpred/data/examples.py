@@ -304,7 +304,8 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
                     shuffle: bool = False, seed: int = 0, augment: bool = False,
                     frequency_multiplier: bool = False, min_history: Optional[int] = None,
                     min_future: Optional[int] = None, builder: Optional[ExampleBuilder] = None,
-                    prefetch: int = 0, timestep_stride: int = 1, batch_stride: int = 1) -> "Counted":
+                    prefetch: int = 0, timestep_stride: int = 1, batch_stride: int = 1,
+                    skip: int = 0) -> "Counted":
     """Batches of ``node_type`` examples over ``scenes`` (one pass). ``augment``
     draws a rotation k * config.augment_step_deg per example; ``frequency_multiplier``
     repeats curvy vehicle tracks (Trajectron++ node_freq_mult_train). With
@@ -314,16 +315,21 @@ def iterate_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataC
     multiple of it (a smaller, still diverse training set for quick runs).
     ``batch_stride`` k > 1 yields only batches 0, k, 2k, ... of the pass, each
     exactly as the whole pass builds it, without building the others (an audit).
-    The batches are built as the iteration reaches them; ``len`` is their number."""
+    ``skip`` leaves out the first ``skip`` of those batches without building
+    them (a training epoch resumed from a mid-epoch checkpoint); the rest are
+    those of the whole pass. The batches are built as the iteration reaches
+    them; ``len`` is their number."""
     if timestep_stride < 1:
         raise ValueError(f"timestep_stride: expected >= 1, got {timestep_stride}")
     if batch_stride < 1:
         raise ValueError(f"batch_stride: expected >= 1, got {batch_stride}")
+    if skip < 0:
+        raise ValueError(f"skip: expected >= 0, got {skip}")
     builder = builder or ExampleBuilder(scenes, node_type, config)
     index = strided(builder.index(min_history, min_future, frequency_multiplier), timestep_stride)
     # drawn up front, so that prefetching does not change the random stream
     plan = batch_plan(len(index), batch_size, shuffle, seed, augment, config.augment_step_deg)[::batch_stride]
-    jobs = [(lambda p=p: builder.build(index.take(p.rows), p.rotation_deg)) for p in plan]
+    jobs = [(lambda p=p: builder.build(index.take(p.rows), p.rotation_deg)) for p in plan[skip:]]
     return prefetched(jobs, prefetch)
 
 

@@ -42,15 +42,26 @@ def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentCon
     original trains one node type's loader after the other), weighted. Under
     torchrun each rank gets its share of the same global batches."""
 
-    def epoch_batches(epoch: int) -> Counted:
-        streams = [distributed.training_batches(
+    def streams(epoch: int, skips: Sequence[int]) -> list[Counted]:
+        """Each node type's batches of ``epoch``, the first ``skips[i]`` of the i-th left out."""
+        return [distributed.training_batches(
             scenes, node_type, data_config, builders[node_type], batch_size=cfg.batch_size, shuffle=True,
             seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
             frequency_multiplier=cfg.frequency_multiplier, timestep_stride=cfg.train_stride,
-            prefetch=cfg.prefetch_batches) for offset, node_type in enumerate(cfg.node_types)]
+            prefetch=cfg.prefetch_batches, skip=skip)
+            for offset, (node_type, skip) in enumerate(zip(cfg.node_types, skips))]
+
+    def epoch_batches(epoch: int, start: int = 0) -> Counted:
+        """The epoch's batches from its ``start``-th on (a resumed epoch: the
+        ones before are not built)."""
+        per_type = streams(epoch, [0] * len(cfg.node_types))
+        if start:  # the leading batches fall on the node types' streams in their order
+            ends = np.cumsum([len(batches) for batches in per_type])
+            per_type = streams(epoch, [int(np.clip(start - (end - len(batches)), 0, len(batches)))
+                                       for end, batches in zip(ends, per_type)])
         # each stream builds (and prefetches) its batches only when the iteration reaches it
-        weighted = (weight_batch(batch, cfg.scheme, heatmaps) for batches in streams for batch in batches)
-        return Counted(weighted, sum(len(batches) for batches in streams))
+        weighted = (weight_batch(batch, cfg.scheme, heatmaps) for batches in per_type for batch in batches)
+        return Counted(weighted, sum(len(batches) for batches in per_type))
 
     return epoch_batches
 
@@ -67,7 +78,8 @@ def training_data(cfg: ExperimentConfig, data_config: DataConfig) -> dict:
 
 def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap], cfg: ExperimentConfig,
                  out_dir: Path, data_config: DataConfig | None = None, progress: bool = True,
-                 tensorboard_dir: Path | str | None = None, commit: dict | None = None) -> TrainResult:
+                 tensorboard_dir: Path | str | None = None, commit: dict | None = None,
+                 partial_every: int | None = None) -> TrainResult:
     """Train Trajectron++ with the loss weights of ``cfg.scheme``; the
     checkpoints and the resolved config land in ``out_dir`` (resumed if
     present), the epoch files beside the config (``epoch_folder``); per-step
@@ -75,7 +87,8 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
     ``commit`` (``source_commit``, default: taken now) is what the training
     segment records: a caller that writes into the repository before it
     (``run_experiment``'s heatmaps) takes it first, so its own outputs do not
-    count as a changed tree."""
+    count as a changed tree. ``partial_every`` K: the epoch in progress is
+    saved after every K batches too (``train``)."""
     data_config = data_config or nuscenes_config()
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
@@ -87,7 +100,7 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
     result = train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
                    device=cfg.device, progress=progress, provenance=invocation(cfg.device, commit),
                    data=training_data(cfg, data_config), checkpoint_dir=epoch_folder(out_dir),
-                   tensorboard_dir=tensorboard_dir)
+                   tensorboard_dir=tensorboard_dir, partial_every=partial_every)
     if distributed.is_rank_zero():  # after train: a refused resume leaves the folder's record as it was
         atomic_write_json(out_dir / "experiment.json", cfg.to_dict())
     return result
@@ -171,11 +184,12 @@ def _no_examples(what: str, split_option: str, split: str, scenes: int, stride_o
 def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, out_dir: Path,
                    progress: bool = True, fresh: bool = False, city_seed: int = 0,
                    train_split: str | None = None, test_split: str | None = None,
-                   tensorboard_dir: Path | str | None = None) -> dict:
+                   tensorboard_dir: Path | str | None = None, partial_every: int | None = None) -> dict:
     """Train one scheme on the train split, evaluate on the test split, and
     write the result table (``RESULT_FILE``), ``metrics.json`` and ``config.json`` to ``out_dir``.
     An existing run in ``out_dir`` is resumed, or with ``fresh`` discarded first
-    (after the data are checked: a refused run leaves ``out_dir`` as it was)."""
+    (after the data are checked: a refused run leaves ``out_dir`` as it was);
+    ``partial_every``: as ``train_scheme``."""
     out_dir = Path(out_dir)
     commit = source_commit(outputs=out_dir)  # the code as it is when the run starts
     data = load_experiment_data(dataroot, version, city_seed, train_split, test_split)
@@ -184,7 +198,7 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
         shutil.rmtree(out_dir)
     heatmaps = experiment_heatmaps(data, path=out_dir / "heatmaps.npz")
     result = train_scheme(data.train_scenes, heatmaps, cfg, out_dir / "checkpoints", progress=progress,
-                          tensorboard_dir=tensorboard_dir, commit=commit)
+                          tensorboard_dir=tensorboard_dir, commit=commit, partial_every=partial_every)
     model, _ = load_model(out_dir, device=cfg.device)
     started = time.perf_counter()
     table = evaluate(model, data.test_scenes, heatmaps, cfg, progress=progress)

@@ -23,7 +23,7 @@ def pending_runs(status: pd.DataFrame) -> list[tuple[str, int]]:
     seed's schemes in ``status``'s order, so that every scheme has one
     evaluated seed, and the study a first answer, before any has a second."""
     todo = status[~status["evaluated"]].copy()
-    todo["not_started"] = todo["epochs"] == 0
+    todo["not_started"] = todo["state"] == "not started"  # a run saved within its first epoch has started
     todo = todo.sort_values(["not_started", "seed"], kind="stable")
     return [(row.scheme, int(row.seed)) for row in todo.itertuples()]
 

@@ -18,6 +18,7 @@ import pandas as pd
 from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_velocity
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.risk.weights import SCHEMES
+from riskpred.training.checkpoints import segment_epochs
 from riskpred.training.config import TrainConfig
 from riskpred.training.run_lock import held_elsewhere
 
@@ -42,7 +43,8 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     (a ``riskpred train`` holds its folder now, ``training.run_lock``),
     ``train_hours`` the wall-clock hours of its epochs where they were
     recorded, over ``timed_epochs`` of them (segments recorded before the
-    seconds were lack them), ``eval_hours`` the wall-clock hours of its
+    seconds were lack them; an epoch split between invocations in the shares
+    of ``segment_epochs``), ``eval_hours`` the wall-clock hours of its
     evaluation (NaN before it, or where its ``metrics.json`` predates the
     record), ``device`` / ``threads`` of its last segment, and ``state`` in
     words."""
@@ -62,10 +64,10 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
             rows.append({"scheme": scheme, "seed": seed, "epochs": epochs, "planned": planned,
                          "evaluated": evaluated, "running": held_elsewhere(folder),
                          "train_hours": sum(s["train_seconds"] for s in timed) / 3600 if timed else np.nan,
-                         "timed_epochs": sum(s["last_epoch"] - s["first_epoch"] + 1 for s in timed),
+                         "timed_epochs": sum(segment_epochs(s) for s in timed),
                          "eval_hours": evaluation["seconds"] / 3600 if "seconds" in evaluation else np.nan,
                          "device": last.get("device", ""), "threads": last.get("torch_threads", np.nan),
-                         "state": _state(epochs, planned, evaluated)})
+                         "state": _state(epochs, planned, evaluated, last)})
     return pd.DataFrame(rows)
 
 
@@ -76,14 +78,22 @@ def _read(path: Path) -> dict:
         raise ValueError(f"{path}: not valid JSON ({err}); expected what `riskpred train` writes") from None
 
 
-def _state(epochs: int, planned: float, evaluated: bool) -> str:
+def _state(epochs: int, planned: float, evaluated: bool, last_segment: dict) -> str:
+    """The run's state in words; ``last_segment`` of its training log tells
+    whether its newest checkpoint is a partial one, within the next epoch."""
     if evaluated:
         return "evaluated"
-    if epochs == 0:
+    within = ""
+    if "stop_batch" in last_segment:
+        total = last_segment.get("epoch_batches")
+        done = last_segment["stop_batch"]
+        share = f"{100 * done / total:.0f} %" if total else f"{done} batches"
+        within = f", {share} of epoch {epochs + 1}"
+    if epochs == 0 and not within:
         return "not started"
     if np.isfinite(planned) and epochs >= planned:
         return "trained, not yet evaluated"
-    return f"training: {epochs} of {planned:g} epochs"
+    return f"training: {epochs} of {planned:g} epochs{within}"
 
 
 def study_complete(status: pd.DataFrame) -> bool:
@@ -99,9 +109,10 @@ def study_progress(status: pd.DataFrame, study_dir: str) -> str:
     text = (f"The study in `{study_dir}`: {done} of {len(status)} runs evaluated, {trained} of {planned} "
             "epochs trained.")
     hours = status["train_hours"].sum(min_count=1)
-    timed = int(status["timed_epochs"].sum())
+    timed = float(status["timed_epochs"].sum())
     if timed:
-        text += f" The {timed} epochs whose time was recorded took {hours:.1f} h, {60 * hours / timed:.0f} min each."
+        text += (f" The {timed:.{0 if timed.is_integer() else 1}f} epochs whose time was recorded took {hours:.1f} h, "
+                 f"{60 * hours / timed:.0f} min each.")
     evaluations = status["eval_hours"].dropna()
     if len(evaluations):
         text += (f" {len(evaluations)} evaluation(s) took {evaluations.sum():.1f} h, "

@@ -7,6 +7,8 @@ Layout of a training folder ``out_dir``::
     train_log.json                  mean loss per epoch and node type; the training segments
     checkpoints/epoch_0001.pt ...   one per epoch (``save_checkpoint``); ``riskpred train``
                                     keeps them beside config.json instead (``epoch_folder``)
+    checkpoints/partial_epoch.pt    the epoch in progress, where the loop saves it within
+                                    epochs (``partial_file``); removed when the epoch's file is written
 
 A checkpoint holds ``epoch``, ``model`` (state dict, with the per-type
 annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
@@ -20,6 +22,14 @@ count their epochs as one segment with ``recorded: False``. When the caller
 says what the batches are drawn from (``data``, e.g. the ETH/UCY split and
 derivative), the checkpoint holds that too, and a resume on other data is
 refused (``check_resumable``).
+
+A partial checkpoint holds the same, taken after some batches of the next
+epoch: ``epoch`` is the last finished one, and ``within`` says how far the
+next has come (``loop.EpochProgress``: batches, loss sums and counts). Its
+last segment is the interrupted invocation's, ending within that epoch
+(``stop_batch``: after how many of its batches); the invocation that resumes
+it begins there (``start_batch``). ``segment_epochs`` counts a segment's
+epochs with those fractions.
 """
 from __future__ import annotations
 
@@ -56,6 +66,11 @@ def _compared(config: dict) -> dict:
 def epoch_file(folder: Path | str, epoch: int) -> Path:
     """The checkpoint of ``epoch`` in the folder of epoch files ``folder``."""
     return Path(folder) / f"epoch_{epoch:04d}.pt"
+
+
+def partial_file(folder: Path | str) -> Path:
+    """The partial checkpoint (the epoch in progress) in the folder of epoch files ``folder``."""
+    return Path(folder) / "partial_epoch.pt"
 
 
 def checkpoint_path(out_dir: Path | str, epoch: int) -> Path:
@@ -102,7 +117,9 @@ def set_rng_state(state: dict) -> None:
 
 def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, history, config: dict,
                     rng_by_rank: list | None = None, segments: list[dict] | None = None,
-                    data: dict | None = None) -> None:
+                    data: dict | None = None, within: dict | None = None) -> None:
+    """Write the checkpoint of ``epoch`` finished epochs to ``path`` (atomically);
+    ``within``: a partial checkpoint, that far into the next epoch."""
     state = {
         "epoch": epoch,
         "model": model.state_dict(),
@@ -117,6 +134,8 @@ def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, his
         state["rng_by_rank"] = rng_by_rank
     if data is not None:
         state["data"] = data
+    if within is not None:
+        state["within"] = within
     paths.atomic_write(path, lambda f: torch.save(state, f))
 
 
@@ -129,6 +148,20 @@ def _unrecorded(epoch: int) -> list[dict]:
 def checkpoint_segments(state: dict) -> list[dict]:
     """The training segments of a loaded checkpoint (see the module docstring)."""
     return [dict(seg) for seg in state["segments"]] if "segments" in state else _unrecorded(state["epoch"])
+
+
+def segment_epochs(segment: dict) -> float:
+    """The epochs a training segment trained, counting an epoch it began or
+    ended within (``start_batch``, ``stop_batch``) as the share of the epoch's
+    ``epoch_batches`` it trained; where that count is not recorded, the
+    resuming segment counts the epoch and the interrupted one does not."""
+    epochs = segment["last_epoch"] - segment["first_epoch"] + 1.0
+    total = segment.get("epoch_batches")
+    if total and "start_batch" in segment:
+        epochs -= segment["start_batch"] / total
+    if "stop_batch" in segment:
+        epochs -= 1.0 - (segment["stop_batch"] / total if total else 0.0)
+    return epochs
 
 
 _ABSENT = object()  # a field one of the two dicts lacks
@@ -189,8 +222,19 @@ def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
 
 def resume_point(folder: Path, device) -> tuple[Path, dict] | None:
     """The newest readable checkpoint in ``folder`` and its state (None when it
-    holds none); an unreadable newer one is passed over with a one-line warning."""
+    holds none): the partial checkpoint where it continues the newest epoch
+    file (a stale one, from before that epoch was finished, is passed over);
+    an unreadable newer one is passed over with a one-line warning."""
     found = epoch_files(folder)
+    partial = partial_file(folder)
+    if partial.is_file():
+        try:
+            state = load_checkpoint(partial, map_location=device)
+        except UnreadableCheckpoint as error:
+            warn(f"{partial}: not a readable checkpoint ({error.reason}); resuming from the newest epoch file")
+        else:
+            if state["epoch"] >= (int(found[-1].stem.split("_")[1]) if found else 0):
+                return partial, state
     for path in reversed(found):
         try:
             return path, load_checkpoint(path, map_location=device)

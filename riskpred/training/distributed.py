@@ -169,10 +169,11 @@ def shard_batch(batch: Batch, rank: int, world_size: int) -> Batch:
 
 
 def sharded_batches(builder: ExampleBuilder, index: ExampleIndex, plan: list[PlannedBatch], rank: int,
-                    world_size: int, prefetch: int = 0) -> Counted:
+                    world_size: int, prefetch: int = 0, skip: int = 0) -> Counted:
     """This rank's share of every planned global batch, built from its rows
     only (``prefetch`` of them ahead, as ``iterate_batches``); global batches
-    of fewer than ``world_size`` examples are skipped."""
+    of fewer than ``world_size`` examples are left out, and then the first
+    ``skip`` of those that remain (a resumed epoch), unbuilt."""
     jobs = []
     for planned in plan:
         if planned.rows.size < world_size:
@@ -180,16 +181,18 @@ def sharded_batches(builder: ExampleBuilder, index: ExampleIndex, plan: list[Pla
         share = shard_rows(np.arange(planned.rows.size), rank, world_size)
         angles = None if planned.rotation_deg is None else planned.rotation_deg[share]
         jobs.append(lambda rows=planned.rows[share], angles=angles: builder.build(index.take(rows), angles))
-    return prefetched(jobs, prefetch)
+    return prefetched(jobs[skip:], prefetch)
 
 
 def iterate_shard(builder: ExampleBuilder, rank: int, world_size: int, batch_size: int = 256,
                   shuffle: bool = False, seed: int = 0, augment: bool = False, frequency_multiplier: bool = False,
-                  timestep_stride: int = 1, prefetch: int = 0) -> Counted:
+                  timestep_stride: int = 1, prefetch: int = 0, skip: int = 0) -> Counted:
     """``iterate_batches`` (same arguments, same global batches) for one rank."""
+    if skip < 0:
+        raise ValueError(f"skip: expected >= 0, got {skip}")
     index = strided(builder.index(None, None, frequency_multiplier), timestep_stride)
     plan = batch_plan(len(index), batch_size, shuffle, seed, augment, builder.config.augment_step_deg)
-    return sharded_batches(builder, index, plan, rank, world_size, prefetch)
+    return sharded_batches(builder, index, plan, rank, world_size, prefetch, skip)
 
 
 def training_batches(scenes: Sequence[SceneArrays], node_type: str, config: DataConfig, builder: ExampleBuilder,

@@ -12,6 +12,14 @@ with a one-line warning, and its epoch trained again); on CPU the result
 equals an uninterrupted run when ``batches(epoch)`` yields the same batches
 (or draws its shuffling from the restored RNGs).
 
+A long epoch can be saved within, too: with ``partial_every=K``, after every
+K batches the epoch so far goes to the partial checkpoint
+(``checkpoints.partial_file``: the state after those batches, their loss
+sums, how many there were), which the epoch's own file replaces. A resume
+from it continues with the epoch's next batch, ``batches(epoch, start)``
+giving the epoch's batches from its ``start``-th on (a collection is sliced),
+and ends with what the uninterrupted run gives, under the same condition.
+
 Under ``torchrun`` (a process group of more than one rank is initialised),
 ``batches`` yields this rank's share of every global batch
 (``riskpred.training.distributed``) and the steps equal single-process steps
@@ -26,12 +34,13 @@ turn it on or off or change DIR (``check_resumable`` leaves it out).
 """
 from __future__ import annotations
 
+import itertools
 import random
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Union
+from typing import Callable, Iterable, Sequence, Union
 
 import numpy as np
 import torch
@@ -46,6 +55,7 @@ from riskpred.training.checkpoints import (
     check_resumable,
     checkpoint_segments,
     epoch_file,
+    partial_file,
     resolved_config,
     resume_point,
     rng_state,
@@ -117,6 +127,7 @@ def train(
     data: dict | None = None,
     checkpoint_dir: Path | str | None = None,
     tensorboard_dir: Path | str | None = None,
+    partial_every: int | None = None,
 ) -> TrainResult:
     """Train ``model`` for ``cfg.epochs`` epochs, checkpointing every epoch.
 
@@ -133,7 +144,12 @@ def train(
     (default ``out_dir/checkpoints``), and a resume reads them there.
     ``tensorboard_dir`` (default ``out_dir/tensorboard`` when
     ``cfg.tensorboard``, else no logging) receives the TensorBoard scalars of
-    the steps this call trains (``ScalarLog``), from rank 0 only."""
+    the steps this call trains (``ScalarLog``), from rank 0 only.
+    ``partial_every`` K saves the epoch in progress after every K of its
+    batches (see the module docstring); a resume continues from such a
+    checkpoint whether or not this call writes them."""
+    if partial_every is not None and partial_every < 1:
+        raise ValueError(f"partial_every: expected >= 1 batches, got {partial_every}")
     out_dir = Path(out_dir)
     checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir is not None else out_dir / "checkpoints"
     device = torch.device(device)
@@ -143,7 +159,7 @@ def train(
     model.to(device)
     opts, scheds = make_optimizers(model, cfg)
     found = resume_point(checkpoint_dir, device) if resume else None
-    history, segments, start_epoch = _restore(found, model, opts, scheds, cfg, config, data, dist_info)
+    history, segments, start_epoch, within = _restore(found, model, opts, scheds, cfg, config, data, dist_info)
     replicas = distributed.wrap_node_models(model, device) if dist_info else None
     if writer_rank:
         atomic_write_json(out_dir / "config.json", config)
@@ -155,38 +171,101 @@ def train(
     last = found[0] if found else None
     model.train()
     started = time.perf_counter()
+    # where this call starts: within its first epoch when it resumes a partial checkpoint
+    first = {"first_epoch": start_epoch, **(within.segment_end("start_batch") if within else {})}
+
+    def this_call(epoch: int, stopped: dict | None = None) -> dict:
+        """This call's segment up to now, with its wall-clock seconds (batches built, steps taken, partial
+        checkpoints saved); ``stopped``: it is within ``epoch``, after that many of its batches."""
+        return {**first, "last_epoch": epoch, **(stopped or {}),
+                "train_seconds": round(time.perf_counter() - started, 3), **(provenance or {})}
+
+    def save_partial(epoch: int, progress_so_far: "EpochProgress") -> None:
+        rng_by_rank = distributed.gather_objects(rng_state()) if dist_info else None
+        if writer_rank:
+            segment = this_call(epoch, progress_so_far.segment_end("stop_batch"))
+            save_checkpoint(partial_file(checkpoint_dir), epoch - 1, model, opts, scheds, history, config,
+                            rng_by_rank, segments + [segment], data, within=progress_so_far.state())
+            atomic_write_json(out_dir / "train_log.json", {"epoch_losses": history, "segments": segments + [segment]})
+        distributed.barrier()
+
     try:
         for epoch in range(start_epoch, cfg.epochs + 1):
-            epoch_batches = batches(epoch) if callable(batches) else batches
+            resumed = within if epoch == start_epoch else None
+            epoch_batches = _epoch_batches(batches, epoch, resumed.batches if resumed else 0)
             history.append(_train_epoch(model, epoch_batches, opts, scheds, cfg, device, replicas, log,
-                                        progress and writer_rank, f"epoch {epoch}"))
-            last = epoch_file(checkpoint_dir, epoch)
+                                        progress and writer_rank, f"epoch {epoch}",
+                                        resumed or EpochProgress(), partial_every,
+                                        lambda so_far, epoch=epoch: save_partial(epoch, so_far)))
+            last, segment = epoch_file(checkpoint_dir, epoch), this_call(epoch)
             rng_by_rank = distributed.gather_objects(rng_state()) if dist_info else None
-            # the epochs so far, with their wall-clock seconds (batches built, steps taken, not the saving)
-            this_call = {"first_epoch": start_epoch, "last_epoch": epoch,
-                         "train_seconds": round(time.perf_counter() - started, 3), **(provenance or {})}
             if writer_rank:
                 save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank,
-                                segments + [this_call], data)
+                                segments + [segment], data)
+                partial_file(checkpoint_dir).unlink(missing_ok=True)  # the epoch's file replaces it
                 atomic_write_json(out_dir / "train_log.json",
-                                  {"epoch_losses": history, "segments": segments + [this_call]})
+                                  {"epoch_losses": history, "segments": segments + [segment]})
             distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
     finally:  # the steps logged so far reach the event file, also when training fails
         if log is not None:
             log.close()
     if start_epoch <= cfg.epochs:
-        segments.append(this_call)
+        segments.append(segment)
     return TrainResult(epoch_losses=history, last_checkpoint=last, segments=segments)
 
 
+@dataclass
+class EpochProgress:
+    """How far an epoch has come: ``batches`` of its ``epoch_batches`` (None:
+    not known) trained, and the sums and counts of their losses per node type
+    (so that a resumed epoch's mean is the uninterrupted one's, summed in the
+    same order)."""
+    batches: int = 0
+    loss_sums: dict[str, float] = field(default_factory=dict)
+    loss_counts: dict[str, int] = field(default_factory=dict)
+    epoch_batches: int | None = None
+
+    def add(self, node_type: str, loss: float) -> None:
+        self.batches += 1
+        self.loss_sums[node_type] = self.loss_sums.get(node_type, 0.0) + loss
+        self.loss_counts[node_type] = self.loss_counts.get(node_type, 0) + 1
+
+    def means(self) -> dict[str, float]:
+        return {nt: self.loss_sums[nt] / self.loss_counts[nt] for nt in self.loss_sums}
+
+    def state(self) -> dict:
+        return {"batches": self.batches, "loss_sums": dict(self.loss_sums), "loss_counts": dict(self.loss_counts),
+                "epoch_batches": self.epoch_batches}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "EpochProgress":
+        return cls(int(state["batches"]), dict(state["loss_sums"]), dict(state["loss_counts"]),
+                   state.get("epoch_batches"))
+
+    def segment_end(self, key: str) -> dict:
+        """A segment's record that it starts (``start_batch``) or stops (``stop_batch``) here."""
+        known = {} if self.epoch_batches is None else {"epoch_batches": self.epoch_batches}
+        return {key: self.batches, **known}
+
+
+def _epoch_batches(batches: Batches, epoch: int, start: int) -> Iterable[Batch]:
+    """``epoch``'s batches from its ``start``-th on (see ``train``)."""
+    if callable(batches):
+        return batches(epoch, start) if start else batches(epoch)
+    if not start:
+        return batches
+    return batches[start:] if isinstance(batches, Sequence) else itertools.islice(batches, start, None)
+
+
 def _restore(found: tuple[Path, dict] | None, model: Trajectron, opts, scheds, cfg: TrainConfig, config: dict,
-             data: dict | None, dist_info) -> tuple[list[dict], list[dict], int]:
+             data: dict | None, dist_info) -> tuple[list[dict], list[dict], int, EpochProgress | None]:
     """Load a resume point into the model, optimizers, schedulers and RNGs (or
-    seed them for a fresh run); returns the loss history, the segments so far
-    and the first epoch to train."""
+    seed them for a fresh run); returns the loss history, the segments so far,
+    the first epoch to train and, for a partial checkpoint, how far that epoch
+    had come."""
     if found is None:
         seed_everything(cfg.seed + (dist_info.rank if dist_info else 0))  # dropout differs per rank
-        return [], [], 1
+        return [], [], 1, None
     path, state = found
     check_resumable(path, state, config, data)
     model.load_state_dict(state["model"])
@@ -202,26 +281,31 @@ def _restore(found: tuple[Path, dict] | None, model: Trajectron, opts, scheds, c
         warnings.warn(f"{path}: saved without RNG states for {dist_info.world_size} ranks; "
                       f"each rank reseeds from (seed, epoch, rank)")
         seed_everything(cfg.seed + 1000 * start_epoch + dist_info.rank)
-    return list(state["history"]), checkpoint_segments(state), start_epoch
+    within = EpochProgress.from_state(state["within"]) if "within" in state else None
+    return list(state["history"]), checkpoint_segments(state), start_epoch, within
 
 
 def _train_epoch(model: Trajectron, batches: Iterable[Batch], opts, scheds, cfg: TrainConfig, device,
-                 replicas, log: "ScalarLog | None", progress: bool, label: str) -> dict[str, float]:
-    """One pass over ``batches``; returns the mean loss per node type."""
-    sums: dict[str, float] = {}
-    counts: dict[str, int] = {}
-    bar = tqdm(batches, desc=label, disable=not progress, leave=False)
+                 replicas, log: "ScalarLog | None", progress: bool, label: str, so_far: EpochProgress,
+                 partial_every: int | None, save_partial: Callable[[EpochProgress], None]) -> dict[str, float]:
+    """The rest of an epoch: ``batches`` after the ``so_far.batches`` already
+    trained; ``save_partial(so_far)`` after every ``partial_every``-th batch
+    of the epoch. Returns the epoch's mean loss per node type."""
+    total = so_far.batches + len(batches) if hasattr(batches, "__len__") else None
+    so_far.epoch_batches = total
+    bar = tqdm(batches, desc=label, disable=not progress, leave=False, initial=so_far.batches, total=total)
     for batch in bar:
         nt = batch.node_type
         lrs = [group["lr"] for group in opts[nt].param_groups] if log is not None else []  # this step's rates
         parts = train_step(model, batch.to(device), opts, scheds, cfg.grad_clip, replicas)
         loss = float(parts["loss"])
-        sums[nt] = sums.get(nt, 0.0) + loss
-        counts[nt] = counts.get(nt, 0) + 1
+        so_far.add(nt, loss)
         bar.set_postfix_str(f"{nt} L={loss:.2f}")
         if log is not None:
             log.step_done(model, nt, parts, lrs)
-    return {nt: sums[nt] / counts[nt] for nt in sums}
+        if partial_every and so_far.batches % partial_every == 0 and so_far.batches != total:
+            save_partial(so_far)
+    return so_far.means()
 
 
 def optimisation_steps(model: Trajectron) -> int:
