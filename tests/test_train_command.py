@@ -220,9 +220,11 @@ def test_the_training_segment_records_the_tree_as_the_run_found_it(dataroot, tmp
     assert (metrics["dirty"], metrics["untracked_files"]) == (False, 0)
 
 
-def test_a_runs_own_folder_is_no_change_of_the_tree(tmp_path):
+def test_a_runs_own_folder_and_the_results_are_no_change_of_the_tree(tmp_path):
     """An epoch file not yet committed in the run's own folder (what a resume
-    finds) leaves the tree clean; the same file elsewhere makes it dirty."""
+    finds) leaves the tree clean, and so do the files of another run under
+    results/ (the study's two runs in one checkout); the same file outside
+    them, or a changed module, makes it dirty."""
     import subprocess
 
     from riskpred.training.provenance import source_commit
@@ -237,11 +239,18 @@ def test_a_runs_own_folder_is_no_change_of_the_tree(tmp_path):
     run = tmp_path / "results" / "run"
     (run / "checkpoints").mkdir(parents=True)
     (run / "checkpoints" / "epoch_0003.pt").write_bytes(b"weights")
+    (tmp_path / "results" / "other_run").mkdir()
+    (tmp_path / "results" / "other_run" / "partial_epoch.pt").write_bytes(b"weights")
     clean = source_commit(tmp_path, outputs=run)
     assert (clean["dirty"], clean["untracked_files"]) == (False, 0) and len(clean["commit"]) == 40
-    assert source_commit(tmp_path)["untracked_files"] == 1
-    (tmp_path / "new_module.py").write_text("y = 2\n")
+    assert source_commit(tmp_path) == clean
+    elsewhere = tmp_path / "cache" / "run"
+    elsewhere.mkdir(parents=True)
+    (elsewhere / "epoch_0001.pt").write_bytes(b"weights")
     assert source_commit(tmp_path, outputs=run)["untracked_files"] == 1
+    assert source_commit(tmp_path, outputs=elsewhere)["untracked_files"] == 0
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert source_commit(tmp_path, outputs=elsewhere) == {**clean, "dirty": True}
 
 
 def test_a_run_audited_on_every_other_batch_gives_its_committed_errors(dataroot, tmp_path, monkeypatch):

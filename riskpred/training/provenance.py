@@ -19,6 +19,9 @@ from riskpred import paths
 COMMAND_VARIABLE = "RISKPRED_COMMAND"
 
 
+RESULTS_FOLDER = "results"  # committed result files, relative to the repository root
+
+
 def source_commit(root: Path | None = None, outputs: Path | str | None = None) -> dict:
     """The git commit of the code that runs and whether its tree differed from it:
     ``dirty`` counts changed tracked files and untracked files that git does not
@@ -26,13 +29,15 @@ def source_commit(root: Path | None = None, outputs: Path | str | None = None) -
     None values outside a git checkout. ``outputs``, a run's own folder, is left
     out when it lies in the tree: its epoch files and heatmaps are what the run
     writes, not code (a resumed run finds its newest epoch file there, not yet
-    committed)."""
-    root = root or paths.REPO_ROOT
-    pathspec = []
-    if outputs is not None:
-        folder = Path(outputs).resolve()
-        if folder.is_relative_to(Path(root).resolve()):
-            pathspec = ["--", ".", f":(exclude){folder.relative_to(Path(root).resolve()).as_posix()}"]
+    committed). So is the tree's ``results/`` (``RESULTS_FOLDER``): the files
+    that commands wrote and the repository commits, data that no command
+    reads as code, e.g. the epochs of the study's other run training beside
+    this one in the same checkout."""
+    root = Path(root or paths.REPO_ROOT).resolve()
+    left_out = [root / RESULTS_FOLDER]
+    if outputs is not None and Path(outputs).resolve().is_relative_to(root):
+        left_out.append(Path(outputs).resolve())
+    pathspec = ["--", ".", *(f":(exclude){folder.relative_to(root).as_posix()}" for folder in left_out)]
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
         status = subprocess.run(["git", "status", "--porcelain", *pathspec], cwd=root,
