@@ -203,6 +203,21 @@ def test_a_partial_checkpoint_older_than_the_newest_epoch_is_passed_over(tmp_pat
     assert "partial_epoch.pt: not a readable checkpoint" in capsys.readouterr().err
 
 
+def test_a_partial_checkpoint_beyond_the_epochs_asked_for_is_passed_over(tmp_path):
+    """Stopped within epoch 2, then asked for 1 epoch: the run is its epoch 1."""
+    model, batches = tiny_training()
+    with pytest.raises(Interrupted):
+        train(model, _interrupted_after(batches, 4), TrainConfig(epochs=2, seed=0), tmp_path, progress=False,
+              partial_every=1)
+    folder = tmp_path / "checkpoints"
+    assert load_checkpoint(partial_file(folder))["epoch"] == 1
+    assert resume_point(folder, "cpu", epochs=1)[0].name == "epoch_0001.pt"
+    assert resume_point(folder, "cpu", epochs=2)[0] == partial_file(folder)
+    model, _ = tiny_training()
+    res = train(model, batches, TrainConfig(epochs=1, seed=0), tmp_path, progress=False)
+    assert len(res.epoch_losses) == 1 and all("stop_batch" not in s for s in res.segments)
+
+
 def test_partial_every_must_be_a_positive_number_of_batches(tmp_path):
     model, batches = tiny_training()
     with pytest.raises(ValueError, match="partial_every: expected >= 1 batches, got 0"):

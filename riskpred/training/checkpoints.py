@@ -220,11 +220,12 @@ def load_checkpoint(path: Path | str, map_location="cpu") -> dict:
         raise UnreadableCheckpoint(path, describe(error)) from None
 
 
-def resume_point(folder: Path, device) -> tuple[Path, dict] | None:
+def resume_point(folder: Path, device, epochs: int | None = None) -> tuple[Path, dict] | None:
     """The newest readable checkpoint in ``folder`` and its state (None when it
     holds none): the partial checkpoint where it continues the newest epoch
-    file (a stale one, from before that epoch was finished, is passed over);
-    an unreadable newer one is passed over with a one-line warning."""
+    file (a stale one, from before that epoch was finished, is passed over, and
+    so is one within an epoch beyond ``epochs``, the last a run trains); an
+    unreadable newer one is passed over with a one-line warning."""
     found = epoch_files(folder)
     partial = partial_file(folder)
     if partial.is_file():
@@ -233,7 +234,8 @@ def resume_point(folder: Path, device) -> tuple[Path, dict] | None:
         except UnreadableCheckpoint as error:
             warn(f"{partial}: not a readable checkpoint ({error.reason}); resuming from the newest epoch file")
         else:
-            if state["epoch"] >= (int(found[-1].stem.split("_")[1]) if found else 0):
+            newest = int(found[-1].stem.split("_")[1]) if found else 0
+            if state["epoch"] >= newest and (epochs is None or state["epoch"] < epochs):
                 return partial, state
     for path in reversed(found):
         try:

@@ -158,7 +158,7 @@ def train(
     config = resolved_config(model.cfg, cfg)
     model.to(device)
     opts, scheds = make_optimizers(model, cfg)
-    found = resume_point(checkpoint_dir, device) if resume else None
+    found = resume_point(checkpoint_dir, device, cfg.epochs) if resume else None
     history, segments, start_epoch, within = _restore(found, model, opts, scheds, cfg, config, data, dist_info)
     replicas = distributed.wrap_node_models(model, device) if dist_info else None
     if writer_rank:
