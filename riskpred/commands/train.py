@@ -73,7 +73,8 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-# a few minutes of the sample city's VEHICLE batches on one CPU thread; a 3.8 MB file each time
+# 1-4 minutes of the sample city's VEHICLE training on one CPU thread (0.65-2.3 s a batch on the
+# machines it ran on); a 3.8 MB file each time
 DEFAULT_CHECKPOINT_EVERY = 100
 POSITIVE_ARGUMENTS = ("epochs", "batch_size", "eval_batch_size", "kde_samples", "train_stride", "eval_stride")
 RUN_FILES = ("checkpoints", "heatmaps.npz", "metrics.json")  # what marks a folder as a run of this command

@@ -180,14 +180,21 @@ def train(
         return {**first, "last_epoch": epoch, **(stopped or {}),
                 "train_seconds": round(time.perf_counter() - started, 3), **(provenance or {})}
 
-    def save_partial(epoch: int, progress_so_far: "EpochProgress") -> None:
+    def save(path: Path, finished: int, segment: dict, within_next: "EpochProgress | None" = None) -> None:
+        """The checkpoint of ``finished`` epochs (with ``within_next``: the
+        partial one, that far into the next) and the training log, on rank 0;
+        an epoch's file replaces the partial checkpoint. Every rank waits for it."""
         rng_by_rank = distributed.gather_objects(rng_state()) if dist_info else None
         if writer_rank:
-            segment = this_call(epoch, progress_so_far.segment_end("stop_batch"))
-            save_checkpoint(partial_file(checkpoint_dir), epoch - 1, model, opts, scheds, history, config,
-                            rng_by_rank, segments + [segment], data, within=progress_so_far.state())
+            save_checkpoint(path, finished, model, opts, scheds, history, config, rng_by_rank,
+                            segments + [segment], data, within=within_next.state() if within_next else None)
+            if within_next is None:
+                partial_file(checkpoint_dir).unlink(missing_ok=True)
             atomic_write_json(out_dir / "train_log.json", {"epoch_losses": history, "segments": segments + [segment]})
-        distributed.barrier()
+        distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
+
+    def save_partial(epoch: int, so_far: "EpochProgress") -> None:
+        save(partial_file(checkpoint_dir), epoch - 1, this_call(epoch, so_far.segment_end("stop_batch")), so_far)
 
     try:
         for epoch in range(start_epoch, cfg.epochs + 1):
@@ -198,14 +205,7 @@ def train(
                                         resumed or EpochProgress(), partial_every,
                                         lambda so_far, epoch=epoch: save_partial(epoch, so_far)))
             last, segment = epoch_file(checkpoint_dir, epoch), this_call(epoch)
-            rng_by_rank = distributed.gather_objects(rng_state()) if dist_info else None
-            if writer_rank:
-                save_checkpoint(last, epoch, model, opts, scheds, history, config, rng_by_rank,
-                                segments + [segment], data)
-                partial_file(checkpoint_dir).unlink(missing_ok=True)  # the epoch's file replaces it
-                atomic_write_json(out_dir / "train_log.json",
-                                  {"epoch_losses": history, "segments": segments + [segment]})
-            distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
+            save(last, epoch, segment)
     finally:  # the steps logged so far reach the event file, also when training fails
         if log is not None:
             log.close()
