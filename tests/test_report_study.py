@@ -7,11 +7,13 @@ import pytest
 
 from riskpred import paths
 from riskpred.experiments.study_plan import pending_runs
+from riskpred.report.figures import plot_training_losses
 from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import (
     evaluated_results,
     run_folder,
     study_complete,
+    study_losses,
     study_status,
     study_summary,
     study_versus_constant_velocity,
@@ -92,6 +94,28 @@ def test_a_broken_train_log_is_named(tmp_path):
         study_status(tmp_path)
 
 
+def test_training_curves_have_one_line_per_started_run(tmp_path):
+    assert study_losses(tmp_path).empty
+    assert plot_training_losses(study_losses(tmp_path)).axes[0].texts  # the note, no panels
+    _run(tmp_path, "baseline", 0, 3)
+    _run(tmp_path, "location_risk", 1, 2)
+    _run(tmp_path, "non_stationary", 0, 0)  # started, no epoch finished: no line
+    log_path = run_folder(tmp_path, "baseline", 0) / "checkpoints" / "train_log.json"
+    log = json.loads(log_path.read_text())
+    log["epoch_losses"] = [{"PEDESTRIAN": 2.0 - e, "VEHICLE": 5.0 - e} for e in range(3)]
+    log_path.write_text(json.dumps(log))
+    losses = study_losses(tmp_path)
+    assert losses.groupby(["scheme", "seed"]).size().to_dict() == {("baseline", 0): 6, ("location_risk", 1): 2}
+    vehicle = losses[(losses["scheme"] == "baseline") & (losses["node_type"] == "VEHICLE")]
+    assert vehicle["epoch"].tolist() == [1, 2, 3] and vehicle["loss"].tolist() == [5.0, 4.0, 3.0]
+    fig = plot_training_losses(losses)
+    panels = {ax.get_title(): ax for ax in fig.axes}
+    assert sorted(panels) == ["Pedestrian", "Vehicle"]
+    assert [line.get_label() for line in panels["Vehicle"].get_lines()] == ["baseline, seed 0", "location_risk, seed 1"]
+    assert [line.get_label() for line in panels["Pedestrian"].get_lines()] == ["baseline, seed 0"]
+    assert panels["Pedestrian"].get_lines()[0].get_ydata().tolist() == [2.0, 1.0, 0.0]
+
+
 def test_the_committed_study_is_consistent():
     """Each committed run's newest epoch file is the epoch its train log reaches, at the study's schedule."""
     study = paths.resolve("results/city_study")
@@ -103,6 +127,8 @@ def test_the_committed_study_is_consistent():
         assert [f.name for f in files] == [f"epoch_{row.epochs:04d}.pt"]  # only the newest is committed
         state = load_checkpoint(files[0])
         assert state["epoch"] == row.epochs and row.planned == 12 and state["config"]["train"]["seed"] == row.seed
+    curves = study_losses(study).groupby(["scheme", "seed"])["epoch"].max()  # the book's training curves
+    assert curves.to_dict() == {(row.scheme, row.seed): row.epochs for row in started.itertuples()}
     for row in status.itertuples():  # a run saved within an epoch: its partial checkpoint continues the newest
         partial = partial_file(run_folder(study, row.scheme, row.seed) / "checkpoints")
         if partial.is_file():

@@ -155,6 +155,32 @@ def plot_difference_by_bin(results: pd.DataFrame, scheme: str, column: str, edge
     return fig
 
 
+def plot_training_losses(losses: pd.DataFrame) -> Figure:
+    """The study's training curves: one panel per node type, one line per run
+    (colour = scheme, line style = seed) through its finished epochs' mean
+    batch losses (``report.study.study_losses``). Each scheme weights its own
+    objective, so compare a scheme's seeds, not the schemes' levels; a single
+    note when no run has finished an epoch."""
+    node_types = sorted(losses["node_type"].unique()) if len(losses) else []
+    fig = Figure(figsize=(6.0 * max(1, len(node_types)), 4.0), layout="constrained")
+    if not node_types:
+        ax = fig.add_subplot()
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no run of the study has finished an epoch", ha="center", va="center")
+        return fig
+    colours = {scheme: f"C{i}" for i, scheme in enumerate(dict.fromkeys(losses["scheme"]))}
+    styles = ("-", "--", ":", "-.")
+    for ax, node_type in zip(np.atleast_1d(fig.subplots(1, len(node_types))), node_types):
+        of_type = losses[losses["node_type"] == node_type]
+        for (scheme, seed), run in of_type.groupby(["scheme", "seed"], sort=False):
+            ax.plot(run["epoch"], run["loss"], marker="o", markersize=3, color=colours[scheme],
+                    linestyle=styles[int(seed) % len(styles)], label=f"{scheme}, seed {seed}")
+        ax.set(title=node_type.title(), xlabel="epoch", ylabel="mean batch loss (the scheme's objective)")
+        ax.xaxis.get_major_locator().set_params(integer=True)
+        ax.legend(fontsize=7)
+    return fig
+
+
 def plot_paper_heatmaps(heatmaps: Mapping[str, RiskHeatmap] | None = None) -> Figure:
     """The paper's four released nuScenes heatmaps (default: ``riskpred.risk.paper_heatmaps()``), or any set.
 

@@ -71,6 +71,27 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     return pd.DataFrame(rows)
 
 
+def study_losses(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
+                 seeds: tuple[int, ...] = STUDY_SEEDS) -> pd.DataFrame:
+    """The training loss of every finished epoch of every started run, long
+    format: ``scheme``, ``seed``, ``epoch`` (1-based), ``node_type``,
+    ``loss`` (the epoch's mean batch loss of that node type, from the run's
+    ``train_log.json``; empty while no run has finished an epoch). The loss is
+    the scheme's own weighted objective (location weights scale it, zeroed
+    stationary vehicles drop out of it), so its level is comparable between
+    the seeds of one scheme, not between schemes."""
+    rows = []
+    for scheme in schemes:
+        for seed in seeds:
+            log_path = run_folder(study_dir, scheme, seed) / "checkpoints" / "train_log.json"
+            if not log_path.is_file():
+                continue
+            for epoch, losses in enumerate(_read(log_path).get("epoch_losses", []), start=1):
+                rows.extend({"scheme": scheme, "seed": seed, "epoch": epoch, "node_type": node_type,
+                             "loss": float(loss)} for node_type, loss in losses.items())
+    return pd.DataFrame(rows, columns=["scheme", "seed", "epoch", "node_type", "loss"])
+
+
 def _read(path: Path) -> dict:
     try:
         return json.loads(path.read_text())
