@@ -8,7 +8,10 @@ and weighted by the baseline scheme, with whatever batch prefetching that
 code's ``ExperimentConfig`` defaults to) and one ``train_step`` per batch
 (annealers, loss, backward, gradient clipping, Adam), at the city profile's
 model. ``--batches`` batches are timed after two warm-up batches;
-examples/s = examples / wall time.
+examples/s = examples / wall time. ``--work build`` times the batch stream
+alone, without prefetching and without a model: what assembling the batches
+(histories, neighbours, rotated map patches) costs a process that also
+trains, as each of the study's runs side by side on a two-core machine does.
 
 Each code runs in its own process: the working tree, and ``--before REV``
 exported with ``git archive`` into a temporary folder (its package on
@@ -18,8 +21,8 @@ min / median / max per code and the ratio of the medians, then a roofline
 line for this tree's step (``bench/roofline.py``: its matrix-product FLOPs,
 counted on one more batch, against the matmul peak each worker measured).
 
-    .venv/bin/python bench/bench_city_train.py --before REV [--node-type VEHICLE] [--threads 1] \\
-        [--batches 10] [--repeats 3]
+    .venv/bin/python bench/bench_city_train.py --before REV [--work train|build] [--node-type VEHICLE] \\
+        [--threads 1] [--batches 10] [--repeats 3]
 
 Needs the sample city (``make sample``).
 """
@@ -39,8 +42,9 @@ sys.path.insert(0, str(REPO / "bench"))
 from roofline import counted_flops, matmul_gflops, roofline_line  # noqa: E402
 
 
-def worker(node_type: str, threads: int, batches: int) -> dict:
-    """Runs inside the code under test: examples/s of ``batches`` training batches."""
+def worker(node_type: str, threads: int, batches: int, work: str = "train") -> dict:
+    """Runs inside the code under test: examples/s of ``batches`` training
+    batches (``work="train"``), or of building them (``"build"``)."""
     import itertools
     import time
 
@@ -58,9 +62,15 @@ def worker(node_type: str, threads: int, batches: int) -> dict:
     torch.set_num_threads(threads)
     data = load_experiment_data(None, "v1.0-sumo")
     data_config = nuscenes_config()
-    cfg = ExperimentConfig(node_types=(node_type,))
+    cfg = ExperimentConfig(node_types=(node_type,), **({"prefetch_batches": 0} if work == "build" else {}))
     builders = {node_type: ExampleBuilder(data.train_scenes, node_type, data_config)}
     stream = study._train_batches(data.train_scenes, {}, data_config, cfg, builders)(1)
+    if work == "build":
+        next(iter(stream))  # warm-up
+        start = time.perf_counter()
+        examples = sum(batch.size for batch in itertools.islice(stream, batches))
+        seconds = time.perf_counter() - start
+        return {"examples": examples, "seconds": seconds, "examples_per_s": examples / seconds}
     torch.manual_seed(0)
     model = Trajectron(cfg.model)
     model.train()
@@ -81,8 +91,8 @@ def worker(node_type: str, threads: int, batches: int) -> dict:
 def run_code(root: Path, args) -> dict:
     env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": str(args.threads),
            "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache"))}
-    command = [sys.executable, "-W", "ignore", __file__, "--worker", "--node-type", args.node_type,
-               "--threads", str(args.threads), "--batches", str(args.batches)]
+    command = [sys.executable, "-W", "ignore", __file__, "--worker", "--work", args.work, "--node-type",
+               args.node_type, "--threads", str(args.threads), "--batches", str(args.batches)]
     done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True)
     if done.returncode != 0:
         raise SystemExit(f"bench_city_train: the code in {root} failed:\n{done.stderr[-2000:]}")
@@ -104,6 +114,8 @@ def export_commit(rev: str, folder: Path) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", help="the earlier commit (any git revision)")
+    ap.add_argument("--work", default="train", choices=("train", "build"),
+                    help="train: the training steps; build: assembling the batches only")
     ap.add_argument("--node-type", default="VEHICLE", choices=("VEHICLE", "PEDESTRIAN"))
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--batches", type=int, default=10)
@@ -111,7 +123,7 @@ def main() -> int:
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.node_type, args.threads, args.batches)))
+        print(json.dumps(worker(args.node_type, args.threads, args.batches, args.work)))
         return 0
     if not args.before:
         ap.error("--before REV is required")
@@ -126,16 +138,19 @@ def main() -> int:
                 if code == "this tree":
                     runs.append(run)
                 print(f"repeat {repeat + 1}: {code} {rates[code][-1]:.1f} examples/s", flush=True)
-    print(f"sample city, {args.node_type} training, batch 256, torch threads {args.threads}, {args.batches} batches "
-          f"after 2 warm-up, {args.repeats} repeats; before = {commit[:12]}")
+    what = "training" if args.work == "train" else "batch building (no model, no prefetching)"
+    warm_up = 2 if args.work == "train" else 1
+    print(f"sample city, {args.node_type} {what}, batch 256, torch threads {args.threads}, {args.batches} batches "
+          f"after {warm_up} warm-up, {args.repeats} repeats; before = {commit[:12]}")
     print(f"| {'code':10s} | {'min ex/s':>9s} | {'median ex/s':>11s} | {'max ex/s':>9s} |")
     print(f"|{'-' * 12}|{'-' * 11}|{'-' * 13}|{'-' * 11}|")
     for code, values in rates.items():
         print(f"| {code:10s} | {min(values):9.1f} | {statistics.median(values):11.1f} | {max(values):9.1f} |")
     ratio = statistics.median(rates["this tree"]) / statistics.median(rates["before"])
     print(f"speed-up of this tree (ratio of the medians): {ratio:.2f}x")
-    print(roofline_line(f"this tree's {args.node_type} training step", runs[0]["step_flops"],
-                        statistics.median(run["step_s"] for run in runs), max(run["peak_gflops"] for run in runs)))
+    if args.work == "train":
+        print(roofline_line(f"this tree's {args.node_type} training step", runs[0]["step_flops"],
+                            statistics.median(run["step_s"] for run in runs), max(run["peak_gflops"] for run in runs)))
     return 0
 
 

@@ -143,6 +143,24 @@ def test_map_patch_gather_equals_grid_sample_and_handles_several_maps():
         torch.testing.assert_close(patch[k], ref[0], atol=2e-3, rtol=0)
 
 
+def test_windows_inside_the_raster_are_cut_by_rows_with_the_same_bytes():
+    """A batch whose windows all lie inside their rasters gathers whole window
+    rows; one example near an edge sends the batch pixel by pixel. The
+    examples inside get the same floats either way (several maps, any heading)."""
+    rng = np.random.default_rng(2)
+    maps = [rng.integers(0, 256, (3, 420, 400), dtype=np.uint8), rng.integers(0, 256, (3, 380, 450), dtype=np.uint8)]
+    atlas = MapAtlas.from_rasters(maps)
+    centre = torch.tensor([[210.0, 200.0], [190.0, 225.0], [205.0, 190.0]], dtype=torch.float64)
+    heading = torch.tensor([0.3, -2.5, 1.9], dtype=torch.float64)
+    index = torch.tensor([0, 1, 1])
+    by_rows = crop_patches(atlas, index, centre, heading, (50, 10, 50, 90))
+    edge = torch.tensor([[5.0, 5.0]], dtype=torch.float64)  # its window leaves map 0
+    mixed = crop_patches(atlas, torch.cat([index, torch.tensor([0])]), torch.cat([centre, edge]),
+                         torch.cat([heading, torch.tensor([0.7], dtype=torch.float64)]), (50, 10, 50, 90))
+    assert torch.equal(by_rows, mixed[:3])
+    assert mixed[3].eq(0).any() and by_rows.ne(0).all()
+
+
 def test_vehicle_batch_map_patch_uses_unrotated_pose():
     raster = np.zeros((3, 600, 600), np.uint8)
     raster[0, 330:, :] = 255  # x >= 110 m is road
