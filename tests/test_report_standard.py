@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from riskpred.report.standard import formatted, standard_table
+from riskpred.report.standard import formatted, single_sample_tails, standard_table
 
 
 def _results() -> pd.DataFrame:
@@ -40,3 +40,21 @@ def test_standard_table_means_over_seeds_and_spread():
 def test_standard_table_refuses_a_missing_horizon():
     with pytest.raises(ValueError, match="no rows at horizon 6 s"):
         standard_table(_results(), 6.0)
+
+
+def test_single_sample_tails_give_the_far_misses_per_seed():
+    fde = [0.5, 1.0, 1.5, 2.0, 30.0, 250.0]  # two samples thrown far away
+    rows = [{"scheme": scheme, "seed": seed, "node_type": "VEHICLE", "horizon_s": 3.0, "min_fde_1": f * scale}
+            for scheme, seed, scale in (("location_risk", 0, 0.1), ("baseline", 1, 1.0), ("baseline", 0, 1.0))
+            for f in fde]
+    rows.append({**rows[0], "horizon_s": 1.0, "min_fde_1": 1e6})  # another horizon: left out
+    tails = single_sample_tails(pd.DataFrame(rows), 3.0)
+    assert list(tails.index) == [("VEHICLE", "baseline", 0), ("VEHICLE", "baseline", 1),
+                                 ("VEHICLE", "location_risk", 0)]
+    base = tails.loc[("VEHICLE", "baseline", 0)]
+    assert base["examples"] == 6 and base["median (m)"] == pytest.approx(1.75) and base["max (m)"] == 250.0
+    assert base["mean (m)"] == pytest.approx(sum(fde) / 6)
+    assert base["> 20 m (%)"] == pytest.approx(100 * 2 / 6) and base["> 100 m (%)"] == pytest.approx(100 / 6)
+    assert tails.loc[("VEHICLE", "location_risk", 0), "> 20 m (%)"] == pytest.approx(100 / 6)  # 25 m only
+    with pytest.raises(ValueError, match="no min_fde_1 at horizon 2 s"):
+        single_sample_tails(pd.DataFrame(rows), 2.0)
