@@ -177,7 +177,8 @@ def crop_patches(atlas: MapAtlas, map_index: torch.Tensor, centre_px: torch.Tens
     # Rasters extend 50 m beyond every agent, so windows usually lie inside.
     # Then each window row is W consecutive pixels of the buffer: one gather of
     # whole rows from a sliding view of it (row i = pixels i .. i + W - 1, no
-    # copy) brings the same bytes as a gather pixel by pixel, 4x faster.
+    # copy) brings the same bytes as a gather pixel by pixel, with one index
+    # per row instead of per pixel (``bench/bench_city_train.py --work build``).
     if bool(in_x.all() and in_y.all()):
         runs = atlas.pixels.view(-1).unfold(0, side * channels, channels)  # [P - W + 1, W * C]
         window = runs.index_select(0, (row_start + wy[:, :1]).view(-1)).view(batch, side, side, channels)

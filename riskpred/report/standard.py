@@ -86,17 +86,18 @@ def single_sample_tails(results: pd.DataFrame, horizon_s: float, far_m: tuple[fl
     ``min_fde_1`` (the first sample's FDE at ``horizon_s``, m) and the share of
     examples (%) where it misses by more than each of ``far_m``. A mean
     minFDE_1 far above its median comes from a few samples thrown far away
-    (latent values the decoder rarely trained on, integrated through the
+    (a control drawn from a very wide Gaussian, integrated through the
     dynamics); those also spread the KDE of the 2000 samples thin, so they
     belong beside the KDE NLL."""
     part = results[results["horizon_s"] == horizon_s]
     if part.empty or "min_fde_1" not in part:
         raise ValueError(f"single_sample_tails: no min_fde_1 at horizon {horizon_s:g} s")
-    grouped = part.groupby(["node_type", "scheme", "seed"])["min_fde_1"]
+    keys = ["node_type", "scheme", "seed"]
+    grouped = part.groupby(keys)["min_fde_1"]
     table = pd.DataFrame({"examples": grouped.size(), "mean (m)": grouped.mean(), "median (m)": grouped.median(),
                           "99th percentile (m)": grouped.quantile(0.99), "max (m)": grouped.max()})
     for far in far_m:
-        table[f"> {far:g} m (%)"] = grouped.apply(lambda fde, far=far: 100.0 * float((fde > far).mean()))
+        table[f"> {far:g} m (%)"] = 100.0 * (part["min_fde_1"] > far).groupby([part[k] for k in keys]).mean()
     order = [(nt, s, seed) for nt in sorted(table.index.unique("node_type"))
              for s in ordered_schemes(table.loc[nt].index.unique("scheme"))
              for seed in sorted(table.loc[(nt, s)].index)]

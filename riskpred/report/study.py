@@ -52,8 +52,8 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     for scheme in schemes:
         for seed in seeds:
             folder = run_folder(study_dir, scheme, seed)
-            log_path, config_path = folder / "checkpoints" / "train_log.json", folder / "checkpoints" / "config.json"
-            log = _read(log_path) if log_path.is_file() else {"epoch_losses": [], "segments": []}
+            config_path = folder / "checkpoints" / "config.json"
+            log = _train_log(folder)
             planned = _read(config_path)["train"]["epochs"] if config_path.is_file() else np.nan
             segments = log.get("segments", [])
             timed = [s for s in segments if "train_seconds" in s]
@@ -83,13 +83,17 @@ def study_losses(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     rows = []
     for scheme in schemes:
         for seed in seeds:
-            log_path = run_folder(study_dir, scheme, seed) / "checkpoints" / "train_log.json"
-            if not log_path.is_file():
-                continue
-            for epoch, losses in enumerate(_read(log_path).get("epoch_losses", []), start=1):
+            log = _train_log(run_folder(study_dir, scheme, seed))
+            for epoch, losses in enumerate(log.get("epoch_losses", []), start=1):
                 rows.extend({"scheme": scheme, "seed": seed, "epoch": epoch, "node_type": node_type,
                              "loss": float(loss)} for node_type, loss in losses.items())
     return pd.DataFrame(rows, columns=["scheme", "seed", "epoch", "node_type", "loss"])
+
+
+def _train_log(folder: Path) -> dict:
+    """A run's ``checkpoints/train_log.json`` (no epochs, no segments before it started)."""
+    path = folder / "checkpoints" / "train_log.json"
+    return _read(path) if path.is_file() else {"epoch_losses": [], "segments": []}
 
 
 def _read(path: Path) -> dict:
