@@ -11,6 +11,7 @@ from riskpred.commands import add_device_arguments, apply_threads, check_device,
 
 def register(subparsers) -> None:
     from riskpred.experiments.data import SAMPLE_CITY_VERSION
+    from riskpred.report.control_spread import ControlSpreadConfig
     from riskpred.report.latent import LatentDiagnosticsConfig
 
     default = dataclass_defaults(LatentDiagnosticsConfig)
@@ -40,6 +41,13 @@ def register(subparsers) -> None:
     parser.add_argument("--as-trained", action="store_true",
                         help="draw the examples as the paper's training does: rotation augmentation and the "
                              "frequency multiplier's repeats (default: each example once, unrotated)")
+    parser.add_argument("--control-spread", action="store_true",
+                        help="also print the spread of the first decoded control Gaussian: per standing / moving "
+                             "history its standard deviation and the prior and posterior mass on latent values "
+                             "whose spread exceeds --wide, and the latent values that exceed it for any example")
+    parser.add_argument("--wide", type=float, default=dataclass_defaults(ControlSpreadConfig)["wide"],
+                        help="with --control-spread: a standard deviation above this, in the control's own unit "
+                             "(m/s^2, rad/s, m/s), is wide")
     add_device_arguments(parser)
     parser.add_argument("--csv", default=None, help="also write the per-example table (all runs) here")
     parser.set_defaults(func=run)
@@ -49,6 +57,13 @@ def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from riskpred.experiments.data import dataset_location, experiment_splits, load_scenes
+    from riskpred.report.control_spread import (
+        ControlSpreadConfig,
+        control_spread,
+        latent_value_spread,
+        summarize_control_spread,
+        wide_share_column,
+    )
     from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches, latent_diagnostics, summarize_latent
     from riskpred.report.results import write_csv
     from riskpred.training.checkpoints import load_model
@@ -56,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     check_device(args.device)
     apply_threads(args.threads)
     config = LatentDiagnosticsConfig(horizon=args.horizon, standing_speed=args.standing_speed)
+    spread_config = ControlSpreadConfig(wide=args.wide, standing_speed=args.standing_speed)
     models = [(Path(d), *load_model(Path(d), args.epoch)) for d in args.run]
     root, version = dataset_location(args.dataroot, args.version)
     train_split, test_split = experiment_splits(root, version)
@@ -74,6 +90,17 @@ def run(args: argparse.Namespace) -> int:
               f"({args.horizon * model.cfg.dt:g} s):")
         with pd.option_context("display.width", 200, "display.max_columns", 20, "display.precision", 3):
             print(summarize_latent(table.drop(columns="run"), model.cfg.K ** model.cfg.N))
+            if args.control_spread:
+                print(f"\nfirst decoded control, all {model.cfg.K ** model.cfg.N} latent values "
+                      f"(wide: a standard deviation above {args.wide:g} in the control's unit):")
+                print(summarize_control_spread(control_spread(model, batches, spread_config), spread_config))
+                values = latent_value_spread(model, batches, spread_config)
+                wide = values[values[wide_share_column(spread_config)] > 0]
+                if len(wide):
+                    print("latent values wide for some example:")
+                    print(wide)
+                else:
+                    print("no latent value is wide for any example")
     if args.csv:
         write_csv(pd.concat(tables, ignore_index=True), Path(args.csv))
     return 0

@@ -18,7 +18,7 @@ import pandas as pd
 from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_velocity
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.risk.weights import SCHEMES
-from riskpred.training.checkpoints import segment_epochs
+from riskpred.training.checkpoints import load_model, segment_epochs
 from riskpred.training.config import TrainConfig
 from riskpred.training.run_lock import held_elsewhere
 
@@ -178,6 +178,13 @@ def evaluated_results(study_dir: str | Path, status: pd.DataFrame) -> pd.DataFra
         return pd.DataFrame()
     tables = [read_results(run_folder(study_dir, row.scheme, row.seed) / RESULT_FILE) for row in evaluated.itertuples()]
     return pd.concat(tables, ignore_index=True)
+
+
+def evaluated_models(study_dir: str | Path, status: pd.DataFrame) -> dict:
+    """The final checkpoint of every evaluated run of the study, as
+    ``{(scheme, seed): Trajectron}`` on the CPU (empty while none is)."""
+    return {(row.scheme, row.seed): load_model(run_folder(study_dir, row.scheme, row.seed), 0, device="cpu")[0]
+            for row in status[status["evaluated"]].itertuples()}
 
 
 def _planned_epochs(status: pd.DataFrame) -> int:

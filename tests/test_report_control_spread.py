@@ -1,0 +1,162 @@
+"""Control spread of the first decoded step: exact per latent value (the same
+Gaussian a sampled decode draws its first control from), and the prior and
+posterior mass on the wide ones, on a tiny random model with hand-set heads."""
+
+import numpy as np
+import pytest
+import torch
+from model_factory import make_batch
+
+from riskpred.model.config import ModelConfig
+from riskpred.model.latent import all_one_hot
+from riskpred.model.trajectron import Trajectron
+from riskpred.report.control_spread import (
+    SPREAD_COLUMNS,
+    ControlSpreadConfig,
+    compare_control_spread,
+    control_spread,
+    first_step_sigmas,
+    latent_value_spread,
+    summarize_control_spread,
+    wide_share_column,
+)
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def _tiny_model(node_type: str):
+    cfg = ModelConfig.int_ee_me()
+    torch.manual_seed(0)
+    model = Trajectron(cfg)
+    return model, make_batch(cfg, node_type, B=6, seed=2)
+
+
+@pytest.mark.parametrize("node_type", ["VEHICLE", "PEDESTRIAN"])
+def test_first_step_sigmas_are_those_a_sampled_decode_draws_from(node_type):
+    model, b = _tiny_model(node_type)
+    sigmas, prior, posterior = first_step_sigmas(model, b)
+    C = model.cfg.K ** model.cfg.N
+    assert sigmas.shape == (C, 6, 2) and prior.shape == posterior.shape == (6, C)
+    assert torch.allclose(prior.sum(1), torch.ones(6)) and torch.allclose(posterior.sum(1), torch.ones(6))
+    assert not torch.allclose(prior, posterior)  # the posterior reads the future
+    assert model.training  # the model's mode is restored
+    node = model.node_model(node_type)
+    model.eval()
+    with torch.no_grad():
+        enc = node.encode(b)
+        z = all_one_hot(model.cfg.N, model.cfg.K)[:, None].expand(-1, 6, -1)
+        # six steps with drawn controls fed back: the first step's Gaussian is still the exact one
+        ctrl = node.control_gmm(enc, z, None, 6, False, 1)  # [C, B, 6, 1]
+    assert torch.allclose(ctrl.sigmas[:, :, 0, 0], sigmas, rtol=1e-5, atol=0)
+    assert not torch.allclose(ctrl.sigmas[:, :, 1, 0], sigmas, rtol=1e-3)
+
+
+def _set_log_sigma_bias(model, node_type, value):
+    head = model.node_model(node_type).decoder.proj_to_GMM_log_sigmas
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.fill_(value)
+
+
+def test_every_value_wide_puts_all_mass_there_and_none_narrow():
+    model, b = _tiny_model("VEHICLE")
+    _set_log_sigma_bias(model, "VEHICLE", 10.0)  # sigma = e^10 ~ 22,000 for every latent value
+    table = control_spread(model, [b])
+    assert list(table.columns) == list(SPREAD_COLUMNS) and len(table) == 12  # 6 examples x 2 controls
+    assert set(table["control"]) == {"heading rate (rad/s)", "acceleration (m/s^2)"}
+    assert np.allclose(table["prior_mass_wide"], 1.0) and np.allclose(table["posterior_mass_wide"], 1.0)
+    assert np.allclose(table["sigma_most_likely"], np.exp(10.0), rtol=1e-5)
+    _set_log_sigma_bias(model, "VEHICLE", -3.0)
+    table = control_spread(model, [b])
+    assert (table["prior_mass_wide"] == 0).all() and (table["posterior_mass_wide"] == 0).all()
+
+
+def test_mass_on_wide_values_is_the_sum_of_their_probabilities():
+    model, b = _tiny_model("PEDESTRIAN")
+    sigmas, prior, posterior = first_step_sigmas(model, b)
+    wide = float(sigmas[..., 1].median())  # about half the values wide for the y velocity
+    config = ControlSpreadConfig(wide=wide)
+    table = control_spread(model, [b], config)
+    y = table[table["control"] == "y velocity (m/s)"]
+    mask = (sigmas[..., 1] > wide).T  # [B, C]
+    assert 0 < mask.float().mean() < 1
+    assert np.allclose(y["prior_mass_wide"], (prior * mask).sum(1).numpy(), atol=1e-6)
+    assert np.allclose(y["posterior_mass_wide"], (posterior * mask).sum(1).numpy(), atol=1e-6)
+    assert np.allclose(y["sigma_max"], sigmas[..., 1].amax(0).numpy())
+    best = prior.argmax(1)
+    assert np.allclose(y["sigma_most_likely"], sigmas[best, torch.arange(6), 1].numpy())
+
+    per_value = latent_value_spread(model, [b, b], config)
+    rows = per_value.loc[("PEDESTRIAN", "y velocity (m/s)")]
+    assert len(rows) == 25
+    assert np.allclose(rows[wide_share_column(config)], 100 * mask.float().mean(0).numpy(), atol=1e-4)
+    assert np.allclose(rows["prior (%)"], 100 * prior.mean(0).numpy(), atol=1e-4)
+    assert np.allclose(rows["posterior (%)"], 100 * posterior.mean(0).numpy(), atol=1e-4)
+
+
+def test_summary_splits_standing_from_moving():
+    model, b = _tiny_model("VEHICLE")
+    b.max_hist_speed = torch.tensor([0.1, 3.0, 0.4, 8.0, 9.0, 0.0])
+    _set_log_sigma_bias(model, "VEHICLE", 10.0)
+    summary = summarize_control_spread(control_spread(model, [b]))
+    assert summary.loc[("VEHICLE", "acceleration (m/s^2)", True), "examples"] == 3
+    assert summary.loc[("VEHICLE", "acceleration (m/s^2)", False), "prior mass wide (%)"] == pytest.approx(100.0)
+    assert summary.loc[("VEHICLE", "acceleration (m/s^2)", False), "examples with a value > 50 (%)"] == 100.0
+
+
+def test_config_rejects_a_threshold_that_is_not_positive():
+    with pytest.raises(ValueError, match="ControlSpreadConfig.wide"):
+        ControlSpreadConfig(wide=0.0)
+    with pytest.raises(ValueError, match="standing_speed"):
+        ControlSpreadConfig(standing_speed=-1.0)
+
+
+def test_comparison_names_the_latent_values_wide_for_most_examples():
+    model, b = _tiny_model("VEHICLE")
+    narrow, _ = _tiny_model("VEHICLE")
+    _set_log_sigma_bias(model, "VEHICLE", 10.0)
+    _set_log_sigma_bias(narrow, "VEHICLE", -3.0)
+    table = compare_control_spread({("wide", 0): model, ("narrow", 0): narrow}, [b], names=["scheme", "seed"])
+    table = table.sort_index()
+    assert table.index.names[:2] == ["scheme", "seed"]
+    labels = table.loc[("wide", 0, "VEHICLE", "acceleration (m/s^2)"), "wide latent values"]
+    assert set(labels) == {", ".join(f"{c} (100 %)" for c in range(25))}
+    assert set(table.loc[("narrow", 0), "wide latent values"]) == {"-"}
+
+
+def test_the_committed_baseline_keeps_one_latent_value_wide():
+    """What chapter 04 reads on the committed study: the baseline of seed 0
+    decodes one latent value with a first acceleration spread above 50 m/s^2
+    for nearly every vehicle, and its prior and posterior give it mass alike."""
+    from riskpred import paths
+    from riskpred.experiments.data import load_scenes, run_data
+    from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches
+    from riskpred.report.study import evaluated_models, run_folder, study_status
+
+    study = paths.resolve("results/city_study")
+    status = study_status(study)
+    models = evaluated_models(study, status)
+    assert set(models) == {(row.scheme, row.seed) for row in status[status["evaluated"]].itertuples()}
+    assert ("baseline", 0) in models
+    scenes, _ = load_scenes(*run_data(run_folder(study, "baseline", 0)))
+    batches = latent_batches(scenes, "VEHICLE", LatentDiagnosticsConfig(), max_batches=2, batch_size=128)
+    values = latent_value_spread(models[("baseline", 0)], batches).loc[("VEHICLE", "acceleration (m/s^2)")]
+    widest = values[wide_share_column(ControlSpreadConfig())].idxmax()
+    assert values.loc[widest, wide_share_column(ControlSpreadConfig())] > 90.0
+    assert values.loc[widest, "sigma median"] > 1000.0
+    assert 0.5 < values.loc[widest, "prior (%)"] < 10.0
+    assert abs(values.loc[widest, "posterior (%)"] / values.loc[widest, "prior (%)"] - 1.0) < 0.5
+
+
+def test_command_prints_the_spread_and_the_wide_values(capsys):
+    from riskpred import cli, paths
+
+    run = paths.resolve("results/city_study/baseline/seed0")
+    assert cli.main(["diagnose-latent", "--run", str(run), "--max-batches", "1", "--batch-size", "64",
+                     "--control-spread", "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "first decoded control, all 25 latent values" in out and "prior mass wide (%)" in out
+    assert "latent values wide for some example:" in out and "acceleration (m/s^2)" in out
+    assert cli.main(["diagnose-latent", "--run", str(run), "--control-spread", "--wide", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ControlSpreadConfig.wide: expected > 0" in err[0]
