@@ -17,6 +17,8 @@ from riskpred.report.control_spread import (
     control_spread,
     first_step_sigmas,
     latent_value_spread,
+    step_log_terms,
+    step_responsibilities,
     summarize_control_spread,
     wide_share_column,
 )
@@ -127,7 +129,8 @@ def test_comparison_names_the_latent_values_wide_for_most_examples():
 def test_the_committed_baseline_keeps_one_latent_value_wide():
     """What chapter 04 reads on the committed study: the baseline of seed 0
     decodes one latent value with a first acceleration spread above 50 m/s^2
-    for nearly every vehicle, and its prior and posterior give it mass alike."""
+    for nearly every vehicle, its prior and posterior give it mass alike, and
+    it explains future steps of moving vehicles under the training likelihood."""
     from riskpred import paths
     from riskpred.experiments.data import load_scenes, run_data
     from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches
@@ -146,6 +149,10 @@ def test_the_committed_baseline_keeps_one_latent_value_wide():
     assert values.loc[widest, "sigma median"] > 1000.0
     assert 0.5 < values.loc[widest, "prior (%)"] < 10.0
     assert abs(values.loc[widest, "posterior (%)"] / values.loc[widest, "prior (%)"] - 1.0) < 0.5
+    # and it is a catch-all: for some moving vehicles it explains a future step that no narrow value reaches
+    table = control_spread(models[("baseline", 0)], batches)
+    moving = table[(table["control"] == "acceleration (m/s^2)") & ~table["standing"]]
+    assert (moving["wide_responsibility"] > 0.5).mean() > 0.05
 
 
 def test_command_prints_the_spread_and_the_wide_values(capsys):
@@ -160,3 +167,48 @@ def test_command_prints_the_spread_and_the_wide_values(capsys):
     assert cli.main(["diagnose-latent", "--run", str(run), "--control-spread", "--wide", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "ControlSpreadConfig.wide: expected > 0" in err[0]
+
+
+@pytest.mark.parametrize("node_type", ["VEHICLE", "PEDESTRIAN"])
+def test_step_terms_are_the_mixture_the_training_likelihood_reads(node_type):
+    model, b = _tiny_model(node_type)
+    b.fut_len = torch.tensor([6, 6, 3, 6, 1, 6])
+    node = model.node_model(node_type)
+    model.eval()
+    torch.manual_seed(5)
+    _, parts = node.loss(b)  # eval: no dropout, no logit clip; the released clip (6 nats) is far above these
+    torch.manual_seed(5)
+    terms, valid = step_log_terms(model, b)
+    assert terms.shape == (6, 6, 25) and valid.sum(1).tolist() == [6, 6, 3, 6, 1, 6]
+    ll = (torch.logsumexp(terms, dim=-1) * valid).sum(1)
+    assert (ll < 6.0 * valid.sum(1)).all()
+    assert torch.allclose(ll, parts["per_example_log_likelihood"], rtol=1e-5, atol=1e-4)
+    torch.manual_seed(5)
+    resp = step_responsibilities(model, b)
+    assert torch.allclose(resp.sum(-1), valid.float(), atol=1e-6)
+    assert (resp[2, 3:] == 0).all() and (resp[4, 1:] == 0).all()
+
+
+def test_a_wide_value_explains_a_truth_that_every_narrow_value_misses():
+    model, b = _tiny_model("VEHICLE")
+    dec = model.node_model("VEHICLE").decoder
+    H = dec.rnn_cell.hidden_size
+    with torch.no_grad():  # hidden unit 0 is 1 for latent value 0 and 0 for the others, at every step
+        dec.initial_h.weight[0].zero_()
+        dec.initial_h.bias[0] = 0.0
+        dec.initial_h.weight[0, 0] = 1.0  # z is the first input; its first entry is value 0's one-hot
+        dec.rnn_cell.bias_ih[H] = 50.0  # update gate of unit 0 open: the unit keeps its value
+        dec.proj_to_GMM_log_sigmas.weight.zero_()
+        dec.proj_to_GMM_log_sigmas.bias.fill_(-3.0)
+        dec.proj_to_GMM_log_sigmas.weight[:, 0] = 20.0  # value 0: sigma = e^17, the others e^-3
+    sigmas, _, _ = first_step_sigmas(model, b)
+    assert (sigmas[0] > 1e6).all() and (sigmas[1:] < 0.1).all()
+    b.fut = b.fut + 500.0  # the truth 700 m away from every path
+    table = control_spread(model, [b])
+    acc = table[table["control"] == "acceleration (m/s^2)"]
+    assert np.allclose(acc["wide_responsibility"], 1.0, atol=1e-6)
+    assert np.allclose(acc["posterior_mass_wide"], table["posterior_mass_wide"].iloc[:6].to_numpy())
+    summary = summarize_control_spread(table)
+    assert (summary["examples with a step explained by a wide value (%)"] == 100.0).all()
+    none = control_spread(model, [b], ControlSpreadConfig(wide=1e9))
+    assert (none["wide_responsibility"] == 0).all()

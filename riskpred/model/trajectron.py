@@ -77,6 +77,15 @@ def _state_dim(cfg: ModelConfig, node_type: str) -> int:
     return STATE_DIMS[node_type]
 
 
+def future_targets(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """The future positions the likelihood is read at, [B, F, 2] (scene frame,
+    metres; steps past an example's ``fut_len`` set to 0, as their padding may
+    be NaN), and which steps are real, [B, F]."""
+    F = batch.fut.shape[1]
+    valid = torch.arange(F, device=batch.fut.device)[None, :] < batch.fut_len[:, None]  # [B, F]
+    return torch.where(valid[..., None], batch.fut, torch.zeros_like(batch.fut)), valid
+
+
 @dataclass
 class Encoded:
     x: torch.Tensor  # [B, X] condition encoding
@@ -205,19 +214,9 @@ class NodeCVAE(nn.Module):
         y_e = self.future_encoder(enc.present_st, batch.fut_st, batch.fut_len.long())  # [B, 128]
         log_q = self.posterior_logits(enc.x, y_e, clip)  # [B, N, K]
         log_p = self.prior_logits(enc.x, clip)
-        F = batch.fut.shape[1]
         B = batch.size
-        if cfg.latent_train_mode == "enumerate":
-            z_all = all_one_hot(cfg.N, cfg.K, device=enc.x.device, dtype=enc.x.dtype)  # [C, Z]
-            z = z_all[:, None].expand(-1, B, -1)  # [C, B, Z]
-            log_qz = log_q.reshape(B, -1) @ z_all.T  # log q of every latent value [B, C]
-            ctrl = self.control_gmm(enc, z, log_qz, F, False, z_all.shape[0])  # [1, B, T, C]
-        else:
-            z = gumbel_softmax_sample(log_q, ann.temperature, cfg.k)  # [k, B, Z]
-            ctrl = self.control_gmm(enc, z, None, F, False, 1)  # [k, B, T, 1]
-        pos = self.dynamics.integrate_distribution(ctrl, enc.pos, enc.vel, enc.x)
-        valid = torch.arange(F, device=enc.x.device)[None, :] < batch.fut_len[:, None]  # [B, F]
-        y = torch.where(valid[..., None], batch.fut, torch.zeros_like(batch.fut))  # padding may be NaN
+        pos = self.future_position_gmm(batch, enc, log_q, ann.temperature)
+        y, valid = future_targets(batch)
         ll_t = torch.clamp(pos.log_prob(y[None]), max=cfg.log_p_yt_xz_max)  # [S, B, F]
         ll = (ll_t * valid).sum(-1).mean(0)  # sum over F, mean over S -> [B]
         w = batch.weight if batch.weight is not None else torch.ones_like(ll)
@@ -236,6 +235,26 @@ class NodeCVAE(nn.Module):
             "per_example_log_likelihood": ll.detach(),
         }
         return loss, parts
+
+    def future_position_gmm(self, batch: Batch, enc: Encoded, log_q: torch.Tensor, temperature: float) -> GMM2D:
+        """The position GMM [S, B, F, C] (scene frame, metres) over the
+        example's F future steps that the training likelihood reads, decoded
+        with drawn controls fed back. ``"enumerate"`` (eccv2020): S = 1 and one
+        component per latent value, weighted by q(z|x,y) (``log_q`` [B, N, K]),
+        so each step's likelihood is a mixture over all C = K^N values;
+        ``"gumbel_softmax"``: S = k relaxed draws at ``temperature``, C = 1."""
+        cfg = self.cfg
+        F = batch.fut.shape[1]
+        B = enc.x.shape[0]
+        if cfg.latent_train_mode == "enumerate":
+            z_all = all_one_hot(cfg.N, cfg.K, device=enc.x.device, dtype=enc.x.dtype)  # [C, Z]
+            z = z_all[:, None].expand(-1, B, -1)  # [C, B, Z]
+            log_qz = log_q.reshape(B, -1) @ z_all.T  # log q of every latent value [B, C]
+            ctrl = self.control_gmm(enc, z, log_qz, F, False, z_all.shape[0])  # [1, B, T, C]
+        else:
+            z = gumbel_softmax_sample(log_q, temperature, cfg.k)  # [k, B, Z]
+            ctrl = self.control_gmm(enc, z, None, F, False, 1)  # [k, B, T, 1]
+        return self.dynamics.integrate_distribution(ctrl, enc.pos, enc.vel, enc.x)
 
     # ------------------------------------------------------------ predict
     def predict(self, batch: Batch, horizon: int, num_samples: int = 1, mode: str = "most_likely_z") -> torch.Tensor:

@@ -16,7 +16,12 @@ The posterior q(z|x,y) is what training decodes: the likelihood shapes the
 decoder only at the latent values q picks for an example. Prior mass on wide
 values that the posterior leaves unused is a prior that strays where the
 decoder was never fitted (a weak KL term lets it), not a decoder that learned
-to be unsure.
+to be unsure. Where the posterior gives them mass too, the training
+likelihood says what they do: it is, at every future step, a mixture over the
+latent values weighted by q, and a value's responsibility for a step (its
+share of that step's likelihood) says how much of the example it explains. A
+wide value that takes most of a step explains a truth the narrow values all
+miss: a catch-all component.
 
 :func:`control_spread` gives one row per (example, control);
 :func:`summarize_control_spread` the means per node type, control and
@@ -34,14 +39,14 @@ import torch
 
 from riskpred.data.batch import Batch
 from riskpred.model.latent import all_one_hot
-from riskpred.model.trajectron import Trajectron
+from riskpred.model.trajectron import Trajectron, future_targets
 
 # the decoder's two controls per dynamics model (riskpred.model.dynamics), in output order
 CONTROL_NAMES = {"Unicycle": ("heading rate (rad/s)", "acceleration (m/s^2)"),
                  "SingleIntegrator": ("x velocity (m/s)", "y velocity (m/s)")}
 
 SPREAD_COLUMNS = ("node_type", "control", "max_hist_speed", "standing", "sigma_most_likely", "sigma_max",
-                  "prior_mass_wide", "posterior_mass_wide")
+                  "prior_mass_wide", "posterior_mass_wide", "wide_responsibility")
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,7 @@ class ControlSpreadConfig:
 
     wide: float = 50.0
     standing_speed: float = 0.5  # m/s: an example whose history speed never exceeds this is "standing"
+    seed: int = 0  # the controls drawn and fed back when the training likelihood is decoded (same for every model)
 
     def __post_init__(self) -> None:
         if not self.wide > 0:
@@ -87,6 +93,44 @@ def first_step_sigmas(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, to
     return sigmas, prior, posterior
 
 
+def step_log_terms(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """The terms of the training likelihood's per-step mixture, log q(c|x,y)
+    + log N_c(y_t), [B, F, C], with N_c the position Gaussian that decoding
+    latent value c with drawn controls fed back gives at future step t
+    (``NodeCVAE.future_position_gmm``), and which steps are real, [B, F]. Their
+    logsumexp over C, summed over the real steps, is the training objective's
+    per-example log-likelihood before its clip. Without dropout and logit
+    clipping; the draws come from the caller's random state. Needs
+    ``latent_train_mode="enumerate"`` (the eccv2020 objective, a mixture over
+    all latent values)."""
+    node = model.node_model(batch.node_type)
+    if node.cfg.latent_train_mode != "enumerate":
+        raise ValueError(f"step_log_terms: latent_train_mode={node.cfg.latent_train_mode!r} has no mixture "
+                         "over the latent values; expected 'enumerate'")
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            enc = node.encode(batch)
+            y_e = node.future_encoder(enc.present_st, batch.fut_st, batch.fut_len.long())
+            pos = node.future_position_gmm(batch, enc, node.posterior_logits(enc.x, y_e, None), 0.0)  # [1, B, F, C]
+            y, valid = future_targets(batch)
+            terms = pos.log_pis + pos.component_log_prob(y[None])  # [1, B, F, C]
+    finally:
+        model.train(was_training)
+    return terms[0], valid
+
+
+def step_responsibilities(model: Trajectron, batch: Batch) -> torch.Tensor:
+    """Each latent value's responsibility for each future step under the
+    training likelihood (its share of that step's mixture, from
+    :func:`step_log_terms`), [B, F, C]: rows sum to 1 over C on an example's
+    real steps and are 0 past its ``fut_len``."""
+    terms, valid = step_log_terms(model, batch)
+    resp = torch.softmax(terms, dim=-1)
+    return torch.where(valid[..., None], resp, torch.zeros_like(resp))
+
+
 def control_spread(model: Trajectron, batches: Iterable[Batch],
                    config: ControlSpreadConfig = ControlSpreadConfig()) -> pd.DataFrame:
     """One row per (example, control) of ``batches``, columns
@@ -98,13 +142,25 @@ def control_spread(model: Trajectron, batches: Iterable[Batch],
     * ``prior_mass_wide``, ``posterior_mass_wide``: p(z|x) and q(z|x,y) mass
       on the latent values whose first control has a standard deviation above
       ``config.wide`` (so the mean of ``prior_mass_wide`` over examples is the
-      expected share of sampled trajectories that start with such a draw).
+      expected share of sampled trajectories that start with such a draw);
+    * ``wide_responsibility``: the largest, over the example's future steps,
+      responsibility of those values together (:func:`step_responsibilities`):
+      near 1 where a wide value explains a step that every narrow one misses.
 
-    Deterministic: nothing is sampled."""
+    The controls drawn inside the training likelihood come from
+    ``config.seed`` (the caller's random state is left as it was); the rest is
+    exact."""
+    with torch.random.fork_rng():
+        torch.manual_seed(config.seed)
+        return _control_spread(model, batches, config)
+
+
+def _control_spread(model: Trajectron, batches: Iterable[Batch], config: ControlSpreadConfig) -> pd.DataFrame:
     frames = []
     for batch in batches:
         names = _control_names(model, batch.node_type)
         sigmas, prior, posterior = first_step_sigmas(model, batch)  # [C, B, 2], [B, C], [B, C]
+        resp = step_responsibilities(model, batch)  # [B, F, C]
         wide = (sigmas > config.wide).to(prior.dtype)  # [C, B, 2]
         speed = batch.max_hist_speed if batch.max_hist_speed is not None else \
             torch.linalg.norm(batch.hist[..., 2:4], dim=-1).amax(dim=1)  # [B] m/s
@@ -120,6 +176,7 @@ def control_spread(model: Trajectron, batches: Iterable[Batch],
                 "sigma_max": sigmas[..., c].amax(dim=0).cpu().numpy(),
                 "prior_mass_wide": (prior * wide[..., c].T).sum(dim=1).cpu().numpy(),
                 "posterior_mass_wide": (posterior * wide[..., c].T).sum(dim=1).cpu().numpy(),
+                "wide_responsibility": (resp * wide[..., c].T[:, None, :]).sum(dim=-1).amax(dim=1).cpu().numpy(),
             }))
     if not frames:
         return pd.DataFrame(columns=list(SPREAD_COLUMNS))
@@ -131,7 +188,9 @@ def summarize_control_spread(table: pd.DataFrame, config: ControlSpreadConfig = 
     """Per (node type, control, standing) of a :func:`control_spread` table:
     the example count, the median and 99th percentile of ``sigma_most_likely``
     and of ``sigma_max``, the share of examples (%) with any latent value above
-    ``config.wide``, and the mean prior and posterior mass (%) on such values."""
+    ``config.wide``, the mean prior and posterior mass (%) on such values, and
+    the share of examples (%) with a future step that such values explain
+    (``wide_responsibility`` above 0.5)."""
     grouped = table.groupby(["node_type", "control", "standing"])
     out = pd.DataFrame({
         "examples": grouped.size(),
@@ -143,6 +202,8 @@ def summarize_control_spread(table: pd.DataFrame, config: ControlSpreadConfig = 
             [table["node_type"], table["control"], table["standing"]]).mean(),
         "prior mass wide (%)": 100.0 * grouped["prior_mass_wide"].mean(),
         "posterior mass wide (%)": 100.0 * grouped["posterior_mass_wide"].mean(),
+        "examples with a step explained by a wide value (%)": 100.0 * (table["wide_responsibility"] > 0.5).groupby(
+            [table["node_type"], table["control"], table["standing"]]).mean(),
     })
     return out.astype({"examples": np.int64})
 
