@@ -140,6 +140,29 @@ def test_train_most_likely_mode_is_a_switch(dataroot, tmp_path, monkeypatch):
         ExperimentConfig(most_likely_mode="mean")
 
 
+def test_loss_normalisation_is_a_switch_the_run_records(dataroot, tmp_path, monkeypatch, capsys):
+    """--loss-normalisation weights reaches the model the run trains and
+    saves (``tests/test_model_loss.py`` checks what each normalisation
+    computes), the run's config says so, and a run trained one way is not
+    continued the other."""
+    from riskpred.training.checkpoints import load_model
+
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    base = ["train", "--dataroot", str(dataroot), "--version", VERSION, "--scheme", "location_risk", "--epochs", "1",
+            "--kde-samples", "10"]
+    assert cli.main(base + ["--out", str(tmp_path / "batch")]) == 0
+    assert cli.main(base + ["--loss-normalisation", "weights", "--out", str(tmp_path / "weights")]) == 0
+    configs = {n: json.loads((tmp_path / n / "checkpoints" / "config.json").read_text()) for n in ("batch", "weights")}
+    assert configs["batch"]["model"]["loss_normalisation"] == "batch"
+    assert configs["weights"]["model"]["loss_normalisation"] == "weights"
+    assert load_model(tmp_path / "weights")[0].cfg.loss_normalisation == "weights"
+    assert load_model(tmp_path / "batch")[0].cfg.loss_normalisation == "batch"
+    capsys.readouterr()
+    assert cli.main(base + ["--epochs", "2", "--loss-normalisation", "weights", "--out", str(tmp_path / "batch")]) == 2
+    err = capsys.readouterr().err
+    assert "trained with other settings" in err and "loss_normalisation: 'batch' -> 'weights'" in err
+
+
 def test_a_run_in_the_two_level_layout_continues_in_it(dataroot, tmp_path, monkeypatch):
     """A run folder whose epoch files are in checkpoints/checkpoints/ (the
     layout of train()'s default) is resumed, extended and loaded there."""

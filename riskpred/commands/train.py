@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
@@ -20,6 +21,7 @@ from riskpred.training.run_lock import exclusive_run
 def register(subparsers) -> None:
     from riskpred.experiments.config import MOST_LIKELY_MODES, ExperimentConfig
     from riskpred.experiments.data import SAMPLE_CITY_VERSION
+    from riskpred.model.config import LOSS_NORMALISATIONS, ModelConfig
     from riskpred.risk.weights import SCHEMES
 
     default = dataclass_defaults(ExperimentConfig)
@@ -45,6 +47,11 @@ def register(subparsers) -> None:
                         help="the 'most likely' prediction: mode of the GMM of the most likely latent (the "
                              "nuScenes evaluation, the paper's; default) or mode of the full 25-latent mixture "
                              "(the ETH/UCY evaluation)")
+    parser.add_argument("--loss-normalisation", default=ModelConfig.loss_normalisation, choices=LOSS_NORMALISATIONS,
+                        help="what the weighted log-likelihood is divided by: 'batch', the batch size (the paper's "
+                             "code: weights above 1 also scale it against the KL and information terms), or "
+                             "'weights', the sum of the batch's weights (a deviation, to keep the weights' "
+                             "effect apart from that scaling)")
     parser.add_argument("--device", default=default["device"], help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
     parser.add_argument("--no-frequency-multiplier", action="store_true",
@@ -102,12 +109,15 @@ def experiment_config(args: argparse.Namespace):
     """The ``ExperimentConfig`` of parsed ``riskpred train`` arguments (also
     read back from a run's recorded command line by ``experiments.interim``)."""
     from riskpred.experiments.config import ExperimentConfig
+    from riskpred.model.config import ModelConfig
 
     return ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
                             eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
                             augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
                             train_stride=args.train_stride, eval_stride=args.eval_stride,
-                            most_likely_mode=args.most_likely_mode)
+                            most_likely_mode=args.most_likely_mode,
+                            model=dataclasses.replace(ModelConfig.int_ee_me(),
+                                                      loss_normalisation=args.loss_normalisation))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -154,8 +164,6 @@ def _train_under_torchrun(args: argparse.Namespace, cfg) -> bool:
     """Data-parallel training into ``args.out`` (the folders and files of
     ``run_experiment``); True on rank 0, which then evaluates the trained model
     with ``run_experiment`` (it finds the finished checkpoints and resumes them)."""
-    import dataclasses
-
     from riskpred.experiments.study import train_scheme
     from riskpred.training import distributed
 

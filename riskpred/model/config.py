@@ -23,6 +23,7 @@ from riskpred.data.config import STATE_DIMS  # the batch's state layout per node
 
 DYNAMICS = ("SingleIntegrator", "Unicycle")
 LATENT_TRAIN_MODES = ("enumerate", "gumbel_softmax")
+LOSS_NORMALISATIONS = ("batch", "weights")  # what the weighted log-likelihood is divided by
 
 
 @dataclass
@@ -132,10 +133,9 @@ class ModelConfig:
     mode_grid_resolution: float = 0.01  # control units; the original's grid step for the full-mixture mode
 
     def __post_init__(self) -> None:
-        if self.loss_normalisation not in ("batch", "weights"):
-            raise ValueError(
-                f"ModelConfig.loss_normalisation: expected 'batch' or 'weights', got {self.loss_normalisation!r}"
-            )
+        if self.loss_normalisation not in LOSS_NORMALISATIONS:
+            raise ValueError(f"ModelConfig.loss_normalisation: expected one of {LOSS_NORMALISATIONS}, "
+                             f"got {self.loss_normalisation!r}")
         if self.latent_train_mode not in LATENT_TRAIN_MODES:
             raise ValueError(
                 f"ModelConfig.latent_train_mode: expected one of {LATENT_TRAIN_MODES}, got {self.latent_train_mode!r}"
