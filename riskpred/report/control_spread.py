@@ -8,8 +8,8 @@ acceleration in m/s^2; pedestrians: x and y velocity in m/s) from the
 decoder's Gaussian, feeding each draw back into the decoder. The first step's
 Gaussian depends on (x, z) alone, so it can be read exactly for each of the
 K^N latent values, without sampling. A latent value whose first control has
-a standard deviation of thousands of m/s^2 throws every path drawn from it
-hundreds of metres; the prior mass on such values is the expected share of
+a standard deviation of thousands of m/s^2 throws nearly every path drawn
+from it hundreds of metres; the prior mass on such values is the expected share of
 samples that start that way.
 
 The posterior q(z|x,y) is what training decodes: the likelihood shapes the
@@ -51,7 +51,8 @@ SPREAD_COLUMNS = ("node_type", "control", "max_hist_speed", "standing", "sigma_m
 
 @dataclass(frozen=True)
 class ControlSpreadConfig:
-    """What :func:`control_spread` calls wide.
+    """What :func:`control_spread` calls wide and standing, and the draws it
+    decodes the training likelihood with.
 
     ``wide`` is in each control's own unit and is absurd for all four: 50 m/s^2
     is five g, 50 rad/s eight turns a second, 50 m/s a walker at 180 km/h."""
