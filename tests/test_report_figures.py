@@ -10,6 +10,8 @@ from riskpred.report import BootstrapConfig, SliceConfig, binned_difference, map
 from riskpred.report.figures import (
     plot_difference_by_bin,
     plot_fde_difference_map,
+    plot_figure_1c,
+    plot_figure_3,
     plot_heatmap,
     plot_high_risk_map,
     plot_paper_heatmaps,
@@ -91,3 +93,33 @@ def test_difference_by_bin_figure_3():
     bars = next(c for c in fig.axes[0].containers if isinstance(c, BarContainer))
     assert np.allclose([b.get_height() for b in bars.patches], [-0.1, -0.1, -0.1])
     assert [t.get_text() for t in fig.axes[0].texts] == ["n=1", "n=1", "n=1"]
+
+
+def test_figure_3_has_its_three_panels_and_names_a_missing_scheme():
+    results = known_results()
+    boot = BootstrapConfig(n_resamples=100)
+    fig = plot_figure_3(results, (1.0, 3.25, 5.5, 10.0), (0.0, 7.0, 14.0, 25.0), bootstrap=boot)
+    assert len(fig.axes) == 3
+    assert [ax.get_title() for ax in fig.axes] == ["Vehicle: difference by max_hist_speed",
+                                                   "Vehicle: difference by location_weight",
+                                                   "Pedestrian: difference by location_weight"]
+    bars = next(c for c in fig.axes[0].containers if isinstance(c, BarContainer))
+    assert np.allclose([b.get_height() for b in bars.patches], 0.05)
+    fig = plot_figure_3(results[results["scheme"] != "non_stationary"], bootstrap=boot)
+    assert [t.get_text() for t in fig.axes[0].texts] == ["no non_stationary run"]
+    assert fig.axes[1].get_title() == "Vehicle: difference by location_weight"
+
+
+def test_figure_1c_has_a_map_per_row_and_a_location_risk_scheme_per_column(heatmap):
+    results = known_results()
+    assert {"location_risk", "location_risk+non_stationary"} <= set(results["scheme"])
+    south = RiskHeatmap("south", heatmap.grid, heatmap.counts, heatmap.weights)
+    fig = plot_figure_1c(results, {"south": south, "north": heatmap})
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert titles == [f"{s} vs baseline, {m}" for m in ("north", "south")
+                      for s in ("location_risk", "location_risk+non_stationary")]
+    one = results[results["scheme"] != "location_risk+non_stationary"]
+    titles = [ax.get_title() for ax in plot_figure_1c(one, {"north": heatmap}).axes if ax.get_title()]
+    assert titles == ["location_risk vs baseline, north"]
+    fig = plot_figure_1c(one[one["scheme"] != "location_risk"], {"north": heatmap})
+    assert [t.get_text() for t in fig.axes[0].texts] == ["no location-risk run"]

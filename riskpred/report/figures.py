@@ -22,6 +22,7 @@ from riskpred.risk.paper_counts import paper_heatmaps
 
 DEFAULT_SPEED_EDGES = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 25.0, 40.0)  # m/s
 DEFAULT_WEIGHT_EDGES = (1.0, 3.25, 5.5, 7.75, 10.0)  # the quarters of [1, 10]
+FIGURE_3_SPEED_EDGES = (0.0, 2.0, 5.0, 8.0, 11.0, 14.0, 17.0, 20.0, 30.0)  # m/s: Fig. 3a's bins
 
 
 def _axes(ax: Axes | None, figsize=(6.0, 5.0)) -> tuple[Figure, Axes]:
@@ -152,6 +153,53 @@ def plot_difference_by_bin(results: pd.DataFrame, scheme: str, column: str, edge
     ax.axhline(0.0, color="k", linewidth=0.8)
     ax.set(xlabel=column, ylabel=f"{metric} @{horizon_s:g}s: {scheme} - {baseline}",
            title=f"{node_type.title()}: difference by {column}")
+    return fig
+
+
+def plot_figure_3(results: pd.DataFrame, weight_edges: Sequence[float] = DEFAULT_WEIGHT_EDGES,
+                  speed_edges: Sequence[float] = FIGURE_3_SPEED_EDGES,
+                  bootstrap: BootstrapConfig | None = None) -> Figure:
+    """Fig. 3 in one row of three panels (:func:`plot_difference_by_bin`, most-
+    likely FDE @3 s): (a) the non-stationary scheme's difference to the
+    baseline by maximum history speed (m/s) for vehicles, (b, c) the
+    location-risk scheme's by location weight for vehicles and pedestrians.
+    A scheme's seeds are averaged example by example. A panel whose
+    scheme is not in ``results`` says so instead."""
+    fig = Figure(figsize=(16, 4.2), layout="constrained")
+    axes = fig.subplots(1, 3)
+    panels = [("non_stationary", "max_hist_speed", speed_edges, "VEHICLE"),
+              ("location_risk", "location_weight", weight_edges, "VEHICLE"),
+              ("location_risk", "location_weight", weight_edges, "PEDESTRIAN")]
+    schemes = set(results["scheme"])
+    for ax, (scheme, column, edges, node_type) in zip(axes, panels):
+        if scheme in schemes:
+            plot_difference_by_bin(results, scheme, column, edges, node_type, bootstrap=bootstrap, ax=ax)
+        else:
+            ax.axis("off")
+            ax.text(0.5, 0.5, f"no {scheme} run", ha="center", va="center")
+    return fig
+
+
+LOCATION_RISK_SCHEMES = ("location_risk", "location_risk+non_stationary")  # the schemes Fig. 1c maps
+
+
+def plot_figure_1c(results: pd.DataFrame, heatmaps: Mapping[str, RiskHeatmap]) -> Figure:
+    """Fig. 1c as a grid: one row per map of ``heatmaps`` (by name), one column
+    per location-risk scheme in ``results`` (:func:`plot_fde_difference_map`,
+    vehicles, most-likely FDE @3 s); a single note when ``results`` has no
+    location-risk scheme."""
+    risky = [s for s in LOCATION_RISK_SCHEMES if s in set(results["scheme"])]
+    names = sorted(heatmaps)
+    fig = Figure(figsize=(6.5 * max(1, len(risky)), 5.0 * max(1, len(names))), layout="constrained")
+    if not risky or not names:
+        ax = fig.add_subplot()
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no location-risk run" if not risky else "no heatmap", ha="center", va="center")
+        return fig
+    axes = fig.subplots(len(names), len(risky), squeeze=False)
+    for row, name in zip(axes, names):
+        for ax, scheme in zip(row, risky):
+            plot_fde_difference_map(results, scheme, heatmaps[name], ax=ax)
     return fig
 
 
