@@ -3,6 +3,7 @@ Gaussian a sampled decode draws its first control from), and the prior and
 posterior mass on the wide ones, on a tiny random model with hand-set heads."""
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from model_factory import make_batch
@@ -124,6 +125,10 @@ def test_comparison_names_the_latent_values_wide_for_most_examples():
     labels = table.loc[("wide", 0, "VEHICLE", "acceleration (m/s^2)"), "wide latent values"]
     assert set(labels) == {", ".join(f"{c} (100 %)" for c in range(25))}
     assert set(table.loc[("narrow", 0), "wide latent values"]) == {"-"}
+    # one pass per batch gives what the two tables give on their own
+    alone = summarize_control_spread(control_spread(narrow, [b]))
+    pd.testing.assert_frame_equal(table.loc[("narrow", 0)].drop(columns="wide latent values").sort_index(),
+                                  alone.sort_index())
 
 
 def test_the_committed_baseline_keeps_one_latent_value_wide():

@@ -114,5 +114,13 @@ class Batch:
                 moved[f.name] = {k: v.to(device) for k, v in value.items()}
         return replace(self, **moved)
 
+    def history_max_speed(self) -> torch.Tensor:
+        """The largest speed over the observed history, [B] (m/s):
+        ``max_hist_speed`` where the data path recorded it, else the largest
+        norm of ``hist``'s velocity columns (a batch built by hand)."""
+        if self.max_hist_speed is not None:
+            return self.max_hist_speed
+        return torch.linalg.norm(self.hist[..., 2:4], dim=-1).amax(dim=1)
+
     def with_weight(self, weight: torch.Tensor) -> "Batch":
         return replace(self, weight=weight)

@@ -68,14 +68,26 @@ class ControlSpreadConfig:
             raise ValueError(f"ControlSpreadConfig.standing_speed: expected >= 0 m/s, got {self.standing_speed}")
 
 
-def first_step_sigmas(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The first decoded control's standard deviations of every latent value,
-    [C, B, 2] (C = K^N values in ``all_one_hot``'s order), beside the prior
-    p(z|x) and the posterior q(z|x,y) of each value, each [B, C] (rows sum to
-    1). Without dropout and without logit clipping (as in prediction); the
-    posterior reads the example's future, so every example needs at least one
-    future step."""
+@dataclass
+class _Readout:
+    """What one batch gives a model's control-spread tables (one encoding)."""
+
+    sigmas: torch.Tensor  # [C, B, 2] first decoded control's standard deviations per latent value
+    prior: torch.Tensor  # [B, C] p(z|x)
+    posterior: torch.Tensor  # [B, C] q(z|x,y)
+    terms: torch.Tensor | None  # [B, F, C] log q_c + log N_c(y_t) of the training likelihood, if asked
+    valid: torch.Tensor | None  # [B, F] real future steps, if asked
+
+
+def _read(model: Trajectron, batch: Batch, terms: bool) -> _Readout:
+    """Encode ``batch`` once (eval mode, no logit clipping, no gradients) and
+    read the first-step spreads, prior and posterior of every latent value and,
+    with ``terms``, the training likelihood's per-step mixture terms (their
+    draws from the caller's random state)."""
     node = model.node_model(batch.node_type)
+    if terms and node.cfg.latent_train_mode != "enumerate":
+        raise ValueError(f"step_log_terms: latent_train_mode={node.cfg.latent_train_mode!r} has no mixture "
+                         "over the latent values; expected 'enumerate'")
     was_training = model.training
     model.eval()
     try:
@@ -84,14 +96,31 @@ def first_step_sigmas(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, to
             B = enc.x.shape[0]
             z_all = all_one_hot(node.cfg.N, node.cfg.K, device=enc.x.device, dtype=enc.x.dtype)  # [C, Z]
             y_e = node.future_encoder(enc.present_st, batch.fut_st, batch.fut_len.long())  # [B, 4 * future dim]
+            log_q = node.posterior_logits(enc.x, y_e, None)  # [B, N, K]
             prior = (node.prior_logits(enc.x, None).reshape(B, -1) @ z_all.T).exp()  # [B, C]
-            posterior = (node.posterior_logits(enc.x, y_e, None).reshape(B, -1) @ z_all.T).exp()
+            posterior = (log_q.reshape(B, -1) @ z_all.T).exp()
             # one step: its Gaussian does not depend on any drawn control, so the mean feedback is exact
             steps = node.decoder(enc.x, z_all[:, None].expand(-1, B, -1), enc.present_st, 1, True)
             sigmas = steps.log_sigmas[:, 0].exp().reshape(z_all.shape[0], B, 2)  # [C*B, 1, 2] -> [C, B, 2]
+            mixture, valid = None, None
+            if terms:
+                pos = node.future_position_gmm(batch, enc, log_q, 0.0)  # [1, B, F, C]
+                y, valid = future_targets(batch)
+                mixture = (pos.log_pis + pos.component_log_prob(y[None]))[0]  # [B, F, C]
     finally:
         model.train(was_training)
-    return sigmas, prior, posterior
+    return _Readout(sigmas, prior, posterior, mixture, valid)
+
+
+def first_step_sigmas(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The first decoded control's standard deviations of every latent value,
+    [C, B, 2] (C = K^N values in ``all_one_hot``'s order), beside the prior
+    p(z|x) and the posterior q(z|x,y) of each value, each [B, C] (rows sum to
+    1). Without dropout and without logit clipping (as in prediction); the
+    posterior reads the example's future, so every example needs at least one
+    future step."""
+    read = _read(model, batch, terms=False)
+    return read.sigmas, read.prior, read.posterior
 
 
 def step_log_terms(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -104,22 +133,13 @@ def step_log_terms(model: Trajectron, batch: Batch) -> tuple[torch.Tensor, torch
     clipping; the draws come from the caller's random state. Needs
     ``latent_train_mode="enumerate"`` (the eccv2020 objective, a mixture over
     all latent values)."""
-    node = model.node_model(batch.node_type)
-    if node.cfg.latent_train_mode != "enumerate":
-        raise ValueError(f"step_log_terms: latent_train_mode={node.cfg.latent_train_mode!r} has no mixture "
-                         "over the latent values; expected 'enumerate'")
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            enc = node.encode(batch)
-            y_e = node.future_encoder(enc.present_st, batch.fut_st, batch.fut_len.long())
-            pos = node.future_position_gmm(batch, enc, node.posterior_logits(enc.x, y_e, None), 0.0)  # [1, B, F, C]
-            y, valid = future_targets(batch)
-            terms = pos.log_pis + pos.component_log_prob(y[None])  # [1, B, F, C]
-    finally:
-        model.train(was_training)
-    return terms[0], valid
+    read = _read(model, batch, terms=True)
+    return read.terms, read.valid
+
+
+def _responsibilities(terms: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    resp = torch.softmax(terms, dim=-1)
+    return torch.where(valid[..., None], resp, torch.zeros_like(resp))
 
 
 def step_responsibilities(model: Trajectron, batch: Batch) -> torch.Tensor:
@@ -127,9 +147,15 @@ def step_responsibilities(model: Trajectron, batch: Batch) -> torch.Tensor:
     training likelihood (its share of that step's mixture, from
     :func:`step_log_terms`), [B, F, C]: rows sum to 1 over C on an example's
     real steps and are 0 past its ``fut_len``."""
-    terms, valid = step_log_terms(model, batch)
-    resp = torch.softmax(terms, dim=-1)
-    return torch.where(valid[..., None], resp, torch.zeros_like(resp))
+    return _responsibilities(*step_log_terms(model, batch))
+
+
+def _readouts(model: Trajectron, batches: Iterable[Batch], config: ControlSpreadConfig) -> list[tuple[Batch, _Readout]]:
+    """Every batch read once with the mixture terms, their draws from ``config.seed``
+    (the caller's random state is left as it was)."""
+    with torch.random.fork_rng():
+        torch.manual_seed(config.seed)
+        return [(batch, _read(model, batch, terms=True)) for batch in batches]
 
 
 def control_spread(model: Trajectron, batches: Iterable[Batch],
@@ -151,20 +177,18 @@ def control_spread(model: Trajectron, batches: Iterable[Batch],
     The controls drawn inside the training likelihood come from
     ``config.seed`` (the caller's random state is left as it was); the rest is
     exact."""
-    with torch.random.fork_rng():
-        torch.manual_seed(config.seed)
-        return _control_spread(model, batches, config)
+    return _spread_rows(model, _readouts(model, batches, config), config)
 
 
-def _control_spread(model: Trajectron, batches: Iterable[Batch], config: ControlSpreadConfig) -> pd.DataFrame:
+def _spread_rows(model: Trajectron, readouts: list[tuple[Batch, _Readout]],
+                 config: ControlSpreadConfig) -> pd.DataFrame:
     frames = []
-    for batch in batches:
+    for batch, read in readouts:
         names = _control_names(model, batch.node_type)
-        sigmas, prior, posterior = first_step_sigmas(model, batch)  # [C, B, 2], [B, C], [B, C]
-        resp = step_responsibilities(model, batch)  # [B, F, C]
+        sigmas, prior, posterior = read.sigmas, read.prior, read.posterior  # [C, B, 2], [B, C], [B, C]
+        resp = _responsibilities(read.terms, read.valid)  # [B, F, C]
         wide = (sigmas > config.wide).to(prior.dtype)  # [C, B, 2]
-        speed = batch.max_hist_speed if batch.max_hist_speed is not None else \
-            torch.linalg.norm(batch.hist[..., 2:4], dim=-1).amax(dim=1)  # [B] m/s
+        speed = batch.history_max_speed()  # [B] m/s
         best = prior.argmax(dim=1)  # [B]
         rows = torch.arange(prior.shape[0], device=prior.device)
         for c, name in enumerate(names):
@@ -192,19 +216,18 @@ def summarize_control_spread(table: pd.DataFrame, config: ControlSpreadConfig = 
     ``config.wide``, the mean prior and posterior mass (%) on such values, and
     the share of examples (%) with a future step that such values explain
     (``wide_responsibility`` above 0.5)."""
-    grouped = table.groupby(["node_type", "control", "standing"])
+    flags = table.assign(any_wide=table["sigma_max"] > config.wide, explained=table["wide_responsibility"] > 0.5)
+    grouped = flags.groupby(["node_type", "control", "standing"])
     out = pd.DataFrame({
         "examples": grouped.size(),
         "sigma_most_likely median": grouped["sigma_most_likely"].median(),
         "sigma_most_likely p99": grouped["sigma_most_likely"].quantile(0.99),
         "sigma_max median": grouped["sigma_max"].median(),
         "sigma_max p99": grouped["sigma_max"].quantile(0.99),
-        f"examples with a value > {config.wide:g} (%)": 100.0 * (table["sigma_max"] > config.wide).groupby(
-            [table["node_type"], table["control"], table["standing"]]).mean(),
+        f"examples with a value > {config.wide:g} (%)": 100.0 * grouped["any_wide"].mean(),
         "prior mass wide (%)": 100.0 * grouped["prior_mass_wide"].mean(),
         "posterior mass wide (%)": 100.0 * grouped["posterior_mass_wide"].mean(),
-        "examples with a step explained by a wide value (%)": 100.0 * (table["wide_responsibility"] > 0.5).groupby(
-            [table["node_type"], table["control"], table["standing"]]).mean(),
+        "examples with a step explained by a wide value (%)": 100.0 * grouped["explained"].mean(),
     })
     return out.astype({"examples": np.int64})
 
@@ -218,15 +241,18 @@ def latent_value_spread(model: Trajectron, batches: Iterable[Batch],
     value. A latent value wide for nearly every example, with a posterior mass
     like its prior's, is a component that training keeps broad, not one it
     never visits."""
+    return _value_rows(model, [(batch, _read(model, batch, terms=False)) for batch in batches], config)
+
+
+def _value_rows(model: Trajectron, readouts: list[tuple[Batch, _Readout]], config: ControlSpreadConfig
+                ) -> pd.DataFrame:
     sums: dict[tuple[str, str], list] = {}
-    for batch in batches:
-        names = _control_names(model, batch.node_type)
-        sigmas, prior, posterior = first_step_sigmas(model, batch)  # [C, B, 2], [B, C], [B, C]
-        for c, name in enumerate(names):
+    for batch, read in readouts:
+        for c, name in enumerate(_control_names(model, batch.node_type)):
             parts = sums.setdefault((batch.node_type, name), [[], [], []])
-            parts[0].append(sigmas[..., c])  # [C, B]
-            parts[1].append(prior)
-            parts[2].append(posterior)
+            parts[0].append(read.sigmas[..., c])  # [C, B]
+            parts[1].append(read.prior)
+            parts[2].append(read.posterior)
     frames = []
     for (node_type, name), (sig, prior, posterior) in sums.items():
         sig, prior, posterior = torch.cat(sig, dim=1), torch.cat(prior), torch.cat(posterior)  # [C, E], [E, C]
@@ -252,12 +278,12 @@ def compare_control_spread(models: Mapping[Hashable, Trajectron], batches: Seque
     ("-" where none is)."""
     parts = {}
     for key, model in models.items():
-        summary = summarize_control_spread(control_spread(model, batches, config), config)
-        values = latent_value_spread(model, batches, config)
-        share = values[wide_share_column(config)]
+        readouts = _readouts(model, batches, config)  # each batch encoded and decoded once for both tables
+        summary = summarize_control_spread(_spread_rows(model, readouts, config), config)
+        share = _value_rows(model, readouts, config)[wide_share_column(config)]
         labels = {}
         for (node_type, control), rows in share.groupby(level=["node_type", "control"]):
-            wide = rows[rows > 50.0]
+            wide = rows[rows > 50.0]  # % of examples: wide for most of them
             labels[(node_type, control)] = ", ".join(
                 f"{index[-1]} ({value:.0f} %)" for index, value in wide.items()) or "-"
         summary["wide latent values"] = [labels.get((nt, c), "-") for nt, c, _ in summary.index]

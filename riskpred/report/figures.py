@@ -19,6 +19,7 @@ from riskpred.report.bootstrap import BootstrapConfig
 from riskpred.report.slices import SliceConfig, binned_difference, map_bin_difference, per_example
 from riskpred.risk.heatmap import RiskHeatmap
 from riskpred.risk.paper_counts import paper_heatmaps
+from riskpred.risk.weights import SCHEMES, parse_scheme
 
 DEFAULT_SPEED_EDGES = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 25.0, 40.0)  # m/s
 DEFAULT_WEIGHT_EDGES = (1.0, 3.25, 5.5, 7.75, 10.0)  # the quarters of [1, 10]
@@ -180,15 +181,12 @@ def plot_figure_3(results: pd.DataFrame, weight_edges: Sequence[float] = DEFAULT
     return fig
 
 
-LOCATION_RISK_SCHEMES = ("location_risk", "location_risk+non_stationary")  # the schemes Fig. 1c maps
-
-
 def plot_figure_1c(results: pd.DataFrame, heatmaps: Mapping[str, RiskHeatmap]) -> Figure:
     """Fig. 1c as a grid: one row per map of ``heatmaps`` (by name), one column
     per location-risk scheme in ``results`` (:func:`plot_fde_difference_map`,
     vehicles, most-likely FDE @3 s); a single note when ``results`` has no
     location-risk scheme."""
-    risky = [s for s in LOCATION_RISK_SCHEMES if s in set(results["scheme"])]
+    risky = [s for s in SCHEMES if parse_scheme(s).uses_location and s in set(results["scheme"])]
     names = sorted(heatmaps)
     fig = Figure(figsize=(6.5 * max(1, len(risky)), 5.0 * max(1, len(names))), layout="constrained")
     if not risky or not names:

@@ -105,8 +105,7 @@ def _diagnose_batch(model: Trajectron, batch: Batch, config: LatentDiagnosticsCo
         truth = batch.fut[:, : config.horizon]  # [B, T, 2]
         ml_z = node.predict(batch, config.horizon, 1, "most_likely_z")[0]  # [B, T, 2]
         full = node.predict(batch, config.horizon, 1, "full_dist_mode")[0]
-    speed = batch.max_hist_speed if batch.max_hist_speed is not None else \
-        torch.linalg.norm(batch.hist[..., 2:4], dim=-1).amax(dim=1)  # [B] m/s
+    speed = batch.history_max_speed()  # [B] m/s
     return pd.DataFrame({
         "node_type": batch.node_type,
         "max_hist_speed": speed.cpu().numpy(),
