@@ -29,6 +29,15 @@ def register(subparsers) -> None:
     parser.add_argument("--dir", default=None, metavar="DIR",
                         help="the study's folder (default: results/city_study of the repository)")
     parser.add_argument("--status", action="store_true", help="only print the status; train nothing")
+    parser.add_argument("--report", nargs="?", const="-", default=None, metavar="FILE",
+                        help="write the study's findings so far as markdown (runs, constant-velocity check, "
+                             "Tables I-IV, the paper's findings; report.study_report) to FILE, or to the "
+                             "terminal without one; train nothing")
+    parser.add_argument("--bootstrap-resamples", type=int, default=2000, metavar="N",
+                        help="paired-bootstrap resamples per cell of --report (default 2000)")
+    parser.add_argument("--paper", default=None, metavar="MARKDOWN",
+                        help="the paper's text, for its own differences beside each finding of --report "
+                             "(default: $RISKPRED_PAPER, else beside the public data, where present)")
     parser.add_argument("--max-runs", type=int, default=None, help="train at most this many runs, then stop")
     parser.add_argument("--schemes", nargs="+", choices=SCHEMES, default=None, metavar="SCHEME",
                         help=f"train only these schemes' runs (default: all; {', '.join(SCHEMES)})")
@@ -53,7 +62,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-runs: expected >= 1, got {args.max_runs}")
     if args.threads < 0:
         raise ValueError(f"--threads: expected >= 0, got {args.threads}")
+    if args.bootstrap_resamples < 1:
+        raise ValueError(f"--bootstrap-resamples: expected >= 1, got {args.bootstrap_resamples}")
     study_dir = Path(os.path.abspath(args.dir)) if args.dir else paths.REPO_ROOT / "results" / "city_study"
+    if args.report is not None:
+        return write_report(study_dir, args.report, args.bootstrap_resamples, args.paper)
     status = study_status(study_dir)
     print(status[STATUS_COLUMNS].to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.2f}"))
     print(study_progress(status, paths.portable(study_dir)))
@@ -77,6 +90,30 @@ def run(args: argparse.Namespace) -> int:
             print(f"riskpred study: {scheme} seed {seed} stopped (exit {code}); the same command resumes it",
                   file=sys.stderr)
             return code
+    return 0
+
+
+def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None) -> int:
+    """``--report``: the page of ``report.study_report`` to ``out`` (``-``: the
+    terminal), written whole or not at all; a given ``--paper`` that is not
+    there is refused before anything is computed."""
+    from riskpred.report.bootstrap import BootstrapConfig
+    from riskpred.report.paper_reference import default_paper_path, paper_tables
+    from riskpred.report.study_report import study_report
+
+    if paper_path is not None and not Path(paper_path).is_file():
+        raise FileNotFoundError(f"--paper: {paper_path} is not a file; expected the paper's markdown text")
+    paper_file = Path(paper_path) if paper_path is not None else default_paper_path()
+    paper = paper_tables(paper_file) if paper_file.is_file() else None
+    if not study_dir.is_dir():
+        raise FileNotFoundError(f"--dir: {study_dir} is not a folder; expected the study's run folders")
+    text = study_report(study_dir, paths.portable(study_dir), bootstrap=BootstrapConfig(n_resamples=resamples),
+                        paper=paper)
+    if out == "-":
+        print(text, end="")
+    else:
+        paths.atomic_write_text(out, text)
+        print(f"riskpred study: the report is in {out}")
     return 0
 
 

@@ -1,0 +1,87 @@
+"""The study's findings so far as one markdown page (``riskpred study --report``).
+
+Chapter 04 shows the committed study among figures and diagnostics; this page
+holds what a reader of the study asks first, as plain text that can go in a
+note or an e-mail: where each run stands and what its epochs and evaluation
+cost, whether each evaluated run beats constant velocity, the paper's Tables
+I-IV on the evaluated runs (means over seeds, seed standard deviations,
+example counts, paired-bootstrap intervals of each scheme's difference to the
+baseline) and the verdict on each of the paper's findings. Every number is
+computed from the run folders when the page is made, with the same functions
+the book calls.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskpred.report.bootstrap import BootstrapConfig
+from riskpred.report.claims import check_claims
+from riskpred.report.slices import SliceConfig
+from riskpred.report.study import evaluated_results, study_progress, study_status, study_versus_constant_velocity
+from riskpred.report.tables import build_paper_tables, to_markdown
+
+TABLE_ORDER = ("I", "II", "III", "IV")
+RUN_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours", "device", "threads"]
+
+
+def frame_markdown(frame: pd.DataFrame, decimals: int = 3) -> str:
+    """A data frame as a markdown table: its columns as the header, floats at
+    ``decimals`` places, NaN and missing values as ``-``; the index is not
+    shown (reset it first to keep it)."""
+    def cell(value) -> str:
+        if value is None or value is pd.NA or (isinstance(value, (float, np.floating)) and not np.isfinite(value)):
+            return "-"
+        if isinstance(value, (float, np.floating)):
+            return f"{value:.{decimals}f}"
+        return str(value).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|---" * len(frame.columns) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None = None,
+                 bootstrap: BootstrapConfig | None = None, horizon_s: float = 3.0,
+                 paper: dict[str, pd.DataFrame] | None = None) -> str:
+    """The page, markdown. ``study_dir`` holds the run folders
+    (``report.study.run_folder``), named ``label`` on the page; ``slices`` and
+    ``bootstrap`` are those of the tables and the constant-velocity check
+    (defaults: the paper's slices, 2000 resamples); ``horizon_s`` the horizon
+    of the constant-velocity check (s); ``paper``
+    (``paper_reference.paper_tables``) adds the paper's own difference to each
+    finding. Before any run is evaluated the page says so after the runs'
+    states."""
+    slices, bootstrap = slices or SliceConfig(), bootstrap or BootstrapConfig()
+    status = study_status(study_dir)
+    parts = ["# The study so far", "", study_progress(status, label), "", "## Runs", "",
+             "Wall-clock hours of the recorded epochs (`train_hours`, over `timed_epochs`) and of the "
+             "evaluation (`eval_hours`).", "",
+             frame_markdown(status[RUN_COLUMNS].astype({"threads": "Int64"}), 2)]
+    results = evaluated_results(study_dir, status)
+    if results.empty:
+        return "\n".join(parts + ["No run of the study is evaluated yet.", ""])
+    versus = study_versus_constant_velocity(study_dir, status, horizon_s)
+    parts += [f"## Against constant velocity (most-likely FDE @{horizon_s:g} s, m)", "",
+              "`difference` is the mean of `fde_ml - fde_cv` over the same examples, `low` / `high` its "
+              f"{100 * bootstrap.confidence:.0f} % paired-bootstrap interval.", "", frame_markdown(versus)]
+    tables = build_paper_tables(results, slices, bootstrap)
+    parts += ["## Tables I-IV on the evaluated runs", ""]
+    parts += [to_markdown(tables[key]) for key in TABLE_ORDER if key in tables]
+    parts += ["## The paper's findings", ""] + _claims_part(check_claims(tables, paper=paper), results)
+    return "\n".join(parts)
+
+
+def _claims_part(claims: pd.DataFrame, results: pd.DataFrame) -> list[str]:
+    """The findings' table and a sentence counting the verdicts (lines of markdown)."""
+    if claims.empty:
+        return ["No scheme besides the baseline is evaluated yet: no finding to check.", ""]
+    seeds = results.groupby("scheme")["seed"].unique()
+    listed = "; ".join(f"{scheme} {', '.join(map(str, sorted(v)))}" for scheme, v in seeds.items())
+    shown = claims.drop(columns=[c for c in ("paper_baseline", "paper_value") if c in claims.columns])
+    shown = shown.assign(horizon_s=shown["horizon_s"].map("{:g}".format))
+    counts = claims["verdict"].value_counts()
+    return [f"Seeds evaluated: {listed}.", "", frame_markdown(shown),
+            ", ".join(f"{n} {verdict}" for verdict, n in counts.items()) + f" of {len(claims)} findings.", ""]

@@ -1,0 +1,115 @@
+"""``riskpred study --report``: the study's findings as one markdown page, on a
+synthetic study whose differences are known, and refused input."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riskpred import cli
+from riskpred.report.bootstrap import BootstrapConfig
+from riskpred.report.results import RESULT_FILE
+from riskpred.report.study import run_folder
+from riskpred.report.study_report import frame_markdown, study_report
+
+GAIN = 0.5  # m: location_risk's most-likely FDE is the baseline's minus this, on every vehicle
+
+
+def _run(study, scheme, seed, epochs, table=None):
+    """A run folder trained ``epochs`` of 12 in 0.5 h each; evaluated (10 min) when given its result table."""
+    folder = run_folder(study, scheme, seed)
+    (folder / "checkpoints").mkdir(parents=True)
+    log = {"epoch_losses": [{"VEHICLE": 1.0}] * epochs,
+           "segments": [{"first_epoch": 1, "last_epoch": epochs, "device": "cpu", "torch_threads": 1,
+                         "train_seconds": 1800.0 * epochs}]}
+    (folder / "checkpoints" / "train_log.json").write_text(json.dumps(log))
+    (folder / "checkpoints" / "config.json").write_text(json.dumps({"train": {"epochs": 12}}))
+    if table is not None:
+        (folder / "metrics.json").write_text(json.dumps({"evaluation": {"seconds": 600.0}}))
+        table.assign(scheme=scheme, seed=seed).to_csv(folder / RESULT_FILE, index=False)
+
+
+def _examples(seed: int, gain: float) -> pd.DataFrame:
+    """60 vehicles and 60 pedestrians at 1-4 s; FDE 2 m + a per-example spread + 0.02 m x seed - ``gain``
+    (vehicles only), constant velocity 3 m."""
+    rng = np.random.default_rng(7)  # the same examples in every run: paired differences are exact
+    rows = []
+    for node_type in ("VEHICLE", "PEDESTRIAN"):
+        spread = rng.uniform(0.0, 0.4, 60)
+        for i in range(60):
+            for horizon in (1.0, 2.0, 3.0, 4.0):
+                fde = 2.0 + spread[i] + 0.02 * seed - (gain if node_type == "VEHICLE" else 0.0)
+                rows.append({"node_type": node_type, "scene": "s", "t": i, "agent": f"a{i}", "map_name": "m",
+                             "x": 0.0, "y": 0.0, "path_length": 5.0 + i, "max_hist_speed": 10.0 + i % 8,
+                             "location_weight": 1.0 + i % 10, "horizon_s": horizon, "ade_ml": fde / 2,
+                             "fde_ml": fde, "kde_nll": fde, "ade_best": fde / 4, "fde_best": fde / 2,
+                             "fde_cv": 3.0})
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture
+def study(tmp_path):
+    _run(tmp_path, "baseline", 0, 12, _examples(0, 0.0))
+    _run(tmp_path, "baseline", 1, 12, _examples(1, 0.0))
+    _run(tmp_path, "location_risk", 0, 12, _examples(0, GAIN))
+    _run(tmp_path, "non_stationary", 0, 4)  # in training: on the page, not in its tables
+    return tmp_path
+
+
+def _claims_rows(page: str) -> dict[str, list[str]]:
+    """The findings' table of a page: claim -> its cells."""
+    section = page.split("## The paper's findings")[1]
+    rows = [line.strip("|").split(" | ") for line in section.splitlines() if line.startswith("| ")]
+    return {cells[0].strip(): [c.strip() for c in cells] for cells in rows[1:]}
+
+
+def test_the_page_gives_the_known_differences_and_verdicts(study):
+    page = study_report(study, "the study", bootstrap=BootstrapConfig(n_resamples=200))
+    assert "3 of 12 runs evaluated, 40 of 144 epochs trained" in page
+    assert "| non_stationary | 0 | training: 4 of 12 epochs | 2.00 | 4.00 | - | cpu | 1 |" in page
+    assert "| baseline | 1 | VEHICLE | 60 |" in page and page.count("| beats |") == 6
+    for key in ("I", "II", "III", "IV"):
+        assert f"**Table {key}.**" in page
+    claims = _claims_rows(page)
+    # only location_risk besides the baseline is evaluated: its 5 findings, no other scheme's
+    assert len(claims) == 5 and all("Location-Risk" in c and "+" not in c for c in claims)
+    all_vehicles = claims["Location-Risk improves all vehicles (Table II)"]
+    # baseline: the mean of its seeds (+0.01 m), so location_risk's difference is -GAIN - 0.01 on every example
+    assert float(all_vehicles[4]) == pytest.approx(-GAIN - 0.01, abs=1e-3)
+    assert all_vehicles[5] == all_vehicles[6] == all_vehicles[4]  # no spread between the paired examples
+    assert all_vehicles[-1] == "supported"
+    pedestrians = claims["Location-Risk improves pedestrians slightly (Table IV)"]
+    assert float(pedestrians[4]) == pytest.approx(-0.01, abs=1e-3)  # the baseline's seed mean alone
+    assert pedestrians[-1] == "within seed noise"  # |difference| <= twice the seeds' std (0.014 m)
+    assert page.rstrip().endswith("3 supported, 2 within seed noise of 5 findings.")
+
+
+def test_a_study_with_nothing_evaluated_says_so(tmp_path):
+    _run(tmp_path, "baseline", 0, 2)
+    page = study_report(tmp_path, "empty")
+    assert "0 of 12 runs evaluated" in page and page.rstrip().endswith("No run of the study is evaluated yet.")
+
+
+def test_frame_markdown_shows_missing_values_as_a_dash():
+    frame = pd.DataFrame({"a": [1.23456, np.nan], "b": ["x|y", None], "c": pd.array([2, None], dtype="Int64")})
+    assert frame_markdown(frame, 2) == "| a | b | c |\n|---|---|---|\n| 1.23 | x\\|y | 2 |\n| - | - | - |\n"
+
+
+def test_the_command_writes_the_page(study, tmp_path, capsys):
+    out = tmp_path / "report.md"
+    assert cli.main(["study", "--dir", str(study), "--report", str(out), "--bootstrap-resamples", "100"]) == 0
+    page = out.read_text()
+    assert page.startswith("# The study so far") and "Location-Risk improves all vehicles" in page
+    assert cli.main(["study", "--dir", str(study), "--report", "--bootstrap-resamples", "100"]) == 0
+    assert capsys.readouterr().out.split("\n", 1)[1] == page  # to the terminal: the same page
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--bootstrap-resamples", "0"], "--bootstrap-resamples: expected >= 1, got 0"),
+    (["--paper", "no_such_paper.md"], "--paper: no_such_paper.md is not a file"),
+])
+def test_bad_report_options_are_refused_before_anything_is_written(study, tmp_path, capsys, argv, message):
+    out = tmp_path / "report.md"
+    assert cli.main(["study", "--dir", str(study), "--report", str(out), *argv]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and not out.exists()
