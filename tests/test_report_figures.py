@@ -11,6 +11,7 @@ from riskpred.report.figures import (
     plot_difference_by_bin,
     plot_fde_difference_map,
     plot_figure_1c,
+    plot_figure_2,
     plot_figure_3,
     plot_heatmap,
     plot_high_risk_map,
@@ -76,6 +77,12 @@ def test_distribution_figures():
     fig = plot_weight_distribution(results, "PEDESTRIAN", SliceConfig(weight_edges=(4.0, 6.0, 8.0)))
     assert [line.get_xdata()[0] for line in fig.axes[0].get_lines()] == [4.0]
     assert sum(p.get_height() for p in fig.axes[0].patches) == len(PEDESTRIANS)
+    # Fig. 2: the same three histograms side by side, each example once whatever its schemes
+    speeds, vehicles, pedestrians = plot_figure_2(results).axes
+    assert [sum(p.get_height() for p in c) for c in speeds.containers] == [2, 6]
+    assert sum(p.get_height() for p in vehicles.patches) == len(VEHICLES)
+    assert sum(p.get_height() for p in pedestrians.patches) == len(PEDESTRIANS)
+    assert [line.get_xdata()[0] for line in pedestrians.get_lines()] == [3.25]
 
 
 def test_difference_by_bin_figure_3():

@@ -13,11 +13,13 @@ from riskpred.report.study import (
     evaluated_results,
     run_folder,
     study_complete,
+    study_heatmaps,
     study_losses,
     study_status,
     study_summary,
     study_versus_constant_velocity,
 )
+from riskpred.risk import Grid, RiskHeatmap, normalize_counts, save_heatmaps
 from riskpred.training.checkpoints import load_checkpoint, partial_file
 from riskpred.training.run_lock import exclusive_run
 
@@ -127,6 +129,8 @@ def test_the_committed_study_is_consistent():
         assert [f.name for f in files] == [f"epoch_{row.epochs:04d}.pt"]  # only the newest is committed
         state = load_checkpoint(files[0])
         assert state["epoch"] == row.epochs and row.planned == 12 and state["config"]["train"]["seed"] == row.seed
+    if status["evaluated"].any():  # Fig. 1c on the study: its runs weighted with one set of heatmaps
+        assert len(study_heatmaps(study, status)) >= 1
     curves = study_losses(study).groupby(["scheme", "seed"])["epoch"].max()  # the book's training curves
     assert curves.to_dict() == {(row.scheme, row.seed): row.epochs for row in started.itertuples()}
     for row in status.itertuples():  # a run saved within an epoch: its partial checkpoint continues the newest
@@ -155,3 +159,20 @@ def test_the_evaluated_runs_are_checked_against_constant_velocity(tmp_path):
     so_far = evaluated_results(tmp_path, study_status(tmp_path))
     assert len(so_far) == 50 and set(so_far["seed"]) == {1}
     assert evaluated_results(tmp_path / "empty", study_status(tmp_path / "empty")).empty
+
+
+def test_the_study_heatmaps_are_its_runs_one_set(tmp_path):
+    grid = Grid(0.0, 40.0, 0.0, 40.0, 2, 2)
+    counts = np.array([[0.0, 1.0], [3.0, 0.0]])
+    heatmaps = {"north": RiskHeatmap("north", grid, counts, normalize_counts(counts))}
+    assert study_heatmaps(tmp_path, study_status(tmp_path)) == {}  # nothing evaluated
+    for scheme in ("baseline", "location_risk"):
+        _run(tmp_path, scheme, 0, 12, evaluated=True)
+        save_heatmaps(heatmaps, run_folder(tmp_path, scheme, 0) / "heatmaps.npz")
+    _run(tmp_path, "non_stationary", 0, 3)  # in training, no heatmaps yet: not read
+    shared = study_heatmaps(tmp_path, study_status(tmp_path))
+    assert list(shared) == ["north"] and np.array_equal(shared["north"].weights, heatmaps["north"].weights)
+    other = {"north": RiskHeatmap("north", grid, counts.T, normalize_counts(counts.T))}
+    save_heatmaps(other, run_folder(tmp_path, "location_risk", 0) / "heatmaps.npz")
+    with pytest.raises(ValueError, match="location_risk/seed0/heatmaps.npz: other heatmaps than .*baseline"):
+        study_heatmaps(tmp_path, study_status(tmp_path))

@@ -133,6 +133,21 @@ def plot_weight_histogram(weights, node_type: str = "VEHICLE", config: SliceConf
     return fig
 
 
+def plot_figure_2(results: pd.DataFrame, config: SliceConfig | None = None) -> Figure:
+    """Fig. 2 in one row of three panels over the test examples of a result
+    table (each example once, whatever its runs and seeds): (a) vehicle speeds
+    with the speed slices (:func:`plot_speed_distribution`), (b, c) vehicle
+    and pedestrian location weights with their category edges
+    (:func:`plot_weight_distribution`)."""
+    config = config or SliceConfig()
+    fig = Figure(figsize=(17, 4.4), layout="constrained")
+    axes = fig.subplots(1, 3)
+    plot_speed_distribution(results, config, ax=axes[0])
+    plot_weight_distribution(results, "VEHICLE", config, ax=axes[1])
+    plot_weight_distribution(results, "PEDESTRIAN", config, ax=axes[2])
+    return fig
+
+
 def plot_difference_by_bin(results: pd.DataFrame, scheme: str, column: str, edges, node_type: str = "VEHICLE",
                            horizon_s: float = 3.0, metric: str = "fde_ml", baseline: str = "baseline",
                            bootstrap: BootstrapConfig | None = None, ax: Axes | None = None) -> Figure:

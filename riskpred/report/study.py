@@ -17,6 +17,7 @@ import pandas as pd
 
 from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_velocity
 from riskpred.report.results import RESULT_FILE, read_results
+from riskpred.risk.heatmap import load_heatmaps
 from riskpred.risk.weights import SCHEMES
 from riskpred.training.checkpoints import load_model, segment_epochs
 from riskpred.training.config import TrainConfig
@@ -185,6 +186,31 @@ def evaluated_models(study_dir: str | Path, status: pd.DataFrame) -> dict:
     ``{(scheme, seed): Trajectron}`` on the CPU (empty while none is)."""
     return {(row.scheme, row.seed): load_model(run_folder(study_dir, row.scheme, row.seed), 0, device="cpu")[0]
             for row in status[status["evaluated"]].itertuples()}
+
+
+def study_heatmaps(study_dir: str | Path, status: pd.DataFrame) -> dict:
+    """The location-risk heatmaps (``risk.load_heatmaps``: map name ->
+    ``RiskHeatmap``) the study's evaluated runs weighted their examples with,
+    for Fig. 1c on the study: one set, since every run trains on the same
+    split (ValueError naming the first run whose heatmaps differ from the
+    first evaluated run's); empty while no run is evaluated."""
+    shared, first = {}, None
+    for row in status[status["evaluated"]].itertuples():
+        path = run_folder(study_dir, row.scheme, row.seed) / "heatmaps.npz"
+        heatmaps = load_heatmaps(path)
+        if first is None:
+            shared, first = heatmaps, path
+        elif not _same_heatmaps(shared, heatmaps):
+            raise ValueError(f"{path}: other heatmaps than {first}; expected every run of the study to weight "
+                             "with the heatmaps of one training split")
+    return shared
+
+
+def _same_heatmaps(a: dict, b: dict) -> bool:
+    """Whether two heatmap sets have the same maps, grids and weights."""
+    return a.keys() == b.keys() and all(
+        a[name].grid.to_dict() == b[name].grid.to_dict() and np.array_equal(a[name].weights, b[name].weights)
+        for name in a)
 
 
 def _planned_epochs(status: pd.DataFrame) -> int:
