@@ -85,6 +85,9 @@ def test_status_of_runs_in_every_state(tmp_path):
     assert "2 of 12 runs evaluated, 39 of 144 epochs trained" in text
     assert "24 epochs whose time was recorded took 3.0 h, 8 min each" in text
     assert "1 evaluation(s) took 0.8 h, 45 min each" in text
+    # the runs' paces: 10 and 5 min per epoch, median 7.5; 105 epochs and 10 evaluations of 45 min left
+    assert ("At the median run's pace (8 min per epoch, 45 min per evaluation) the rest (105 epochs, "
+            "10 evaluations) takes about 20.6 h of one process.") in text
     assert "not the study" in text and "once every run is evaluated" in text
     assert study_summary(status.reset_index(), "study", "study").endswith("are the study's.")
 

@@ -128,8 +128,11 @@ def study_complete(status: pd.DataFrame) -> bool:
 
 
 def study_progress(status: pd.DataFrame, study_dir: str) -> str:
-    """One sentence or three: how many runs are evaluated and epochs trained,
-    and the hours the recorded epochs and evaluations took."""
+    """A few sentences: how many runs are evaluated and epochs trained, the
+    hours the recorded epochs and evaluations took, and, where both are
+    recorded, the hours of one process the rest would take at the median run's
+    pace (robust to runs trained on slower code or machines; the epochs still
+    to train counted whole, a partly trained one included)."""
     done = int(status["evaluated"].sum())
     trained, planned = int(status["epochs"].sum()), len(status) * _planned_epochs(status)
     text = (f"The study in `{study_dir}`: {done} of {len(status)} runs evaluated, {trained} of {planned} "
@@ -143,6 +146,14 @@ def study_progress(status: pd.DataFrame, study_dir: str) -> str:
     if len(evaluations):
         text += (f" {len(evaluations)} evaluation(s) took {evaluations.sum():.1f} h, "
                  f"{60 * evaluations.mean():.0f} min each.")
+    left_epochs, left_evaluations = planned - trained, len(status) - done
+    if timed and len(evaluations) and (left_epochs or left_evaluations):
+        paced = status[status["timed_epochs"] > 0]
+        epoch_hours = float((paced["train_hours"] / paced["timed_epochs"]).median())
+        rest = left_epochs * epoch_hours + left_evaluations * float(evaluations.median())
+        text += (f" At the median run's pace ({60 * epoch_hours:.0f} min per epoch, "
+                 f"{60 * evaluations.median():.0f} min per evaluation) the rest ({left_epochs} epochs, "
+                 f"{left_evaluations} evaluations) takes about {rest:.1f} h of one process.")
     return text
 
 
