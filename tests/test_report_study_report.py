@@ -107,6 +107,7 @@ def test_the_command_writes_the_page(study, tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--bootstrap-resamples", "0"], "--bootstrap-resamples: expected >= 1, got 0"),
     (["--paper", "no_such_paper.md"], "--paper: no_such_paper.md is not a file"),
+    (["--dir", "no_such_study"], "no_such_study is not a folder"),
 ])
 def test_bad_report_options_are_refused_before_anything_is_written(study, tmp_path, capsys, argv, message):
     out = tmp_path / "report.md"

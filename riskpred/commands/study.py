@@ -95,18 +95,18 @@ def run(args: argparse.Namespace) -> int:
 
 def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None) -> int:
     """``--report``: the page of ``report.study_report`` to ``out`` (``-``: the
-    terminal), written whole or not at all; a given ``--paper`` that is not
-    there is refused before anything is computed."""
+    terminal), written whole or not at all; a ``--dir`` or given ``--paper``
+    that is not there is refused before anything is computed."""
     from riskpred.report.bootstrap import BootstrapConfig
     from riskpred.report.paper_reference import default_paper_path, paper_tables
     from riskpred.report.study_report import study_report
 
+    if not study_dir.is_dir():
+        raise FileNotFoundError(f"--dir: {study_dir} is not a folder; expected the study's run folders")
     if paper_path is not None and not Path(paper_path).is_file():
         raise FileNotFoundError(f"--paper: {paper_path} is not a file; expected the paper's markdown text")
     paper_file = Path(paper_path) if paper_path is not None else default_paper_path()
     paper = paper_tables(paper_file) if paper_file.is_file() else None
-    if not study_dir.is_dir():
-        raise FileNotFoundError(f"--dir: {study_dir} is not a folder; expected the study's run folders")
     text = study_report(study_dir, paths.portable(study_dir), bootstrap=BootstrapConfig(n_resamples=resamples),
                         paper=paper)
     if out == "-":
