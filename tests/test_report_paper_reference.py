@@ -19,6 +19,7 @@ from riskpred.report.paper_reference import (
     paper_differences,
     paper_tables,
     reference_frame,
+    reference_html,
 )
 from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS
 
@@ -116,6 +117,15 @@ def test_reference_frame_puts_the_paper_beside_ours(paper):
     assert partial[PAPER_SOURCE].notna().all().all()
     with pytest.raises(ValueError, match=r"Table I: the paper table's slices \['all', 'L', 'H'\]"):
         reference_frame(ours, paper["IV"])
+    # the blocks of the chapter: each table present, in order, under its label
+    tables = {spec.key: build_table(known_results(), spec, bootstrap=BootstrapConfig(n_resamples=20))
+              for spec in reversed(TABLE_SPECS)}
+    page = reference_html(tables, paper, "the study")
+    starts = [page.index(f"<b>Table {key}.</b>") for key in ("I", "II", "III", "IV")]
+    assert starts == sorted(starts) and page.count("<table") == 4 and page.count("the study beside the") == 4
+    assert "<b>Table II.</b>" not in reference_html({"I": tables["I"]}, paper)
+    assert list(reference_frame(ours, paper["I"], "the study").columns.get_level_values("source").unique()) == [
+        "the study", PAPER_SOURCE]
 
 
 def test_every_claim_sign_agrees_with_the_paper(paper):

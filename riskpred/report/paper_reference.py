@@ -17,6 +17,7 @@ The parsed tables have the shape of ``PaperTable.values``: index ``scheme``
 """
 from __future__ import annotations
 
+import html
 import os
 import re
 from pathlib import Path
@@ -189,11 +190,11 @@ def paper_tables(path: str | os.PathLike | None = None) -> dict[str, pd.DataFram
     return out
 
 
-def reference_frame(ours: PaperTable, paper: pd.DataFrame) -> pd.DataFrame:
+def reference_frame(ours: PaperTable, paper: pd.DataFrame, label: str = OURS_SOURCE) -> pd.DataFrame:
     """Ours beside the paper's, for display: one row per scheme, columns
-    (source, horizon_s, slice) with source ``this build`` then
-    ``paper (nuScenes v1.0-trainval)``. Both are rounded to the paper's printed
-    precision; a scheme or cell one side lacks is NaN."""
+    (source, horizon_s, slice) with source ``label`` (default ``this build``)
+    then ``paper (nuScenes v1.0-trainval)``. Both are rounded to the paper's
+    printed precision; a scheme or cell one side lacks is NaN."""
     mine, theirs = (list(dict.fromkeys(t.columns.get_level_values("slice"))) for t in (ours.values, paper))
     if mine != theirs:
         raise ValueError(f"Table {ours.spec.key}: the paper table's slices {theirs} are not this table's {mine}; "
@@ -201,11 +202,26 @@ def reference_frame(ours: PaperTable, paper: pd.DataFrame) -> pd.DataFrame:
     columns = list(ours.values.columns) + [c for c in paper.columns if c not in ours.values.columns]
     columns = pd.MultiIndex.from_tuples(columns, names=["horizon_s", "slice"])
     schemes = ordered_schemes(list(ours.values.index) + list(paper.index))
-    sides = {OURS_SOURCE: ours.values, PAPER_SOURCE: paper}
+    sides = {label: ours.values, PAPER_SOURCE: paper}
     frame = pd.concat({k: v.reindex(index=schemes, columns=columns).astype(np.float64)
                        for k, v in sides.items()}, axis=1, names=["source"])
     frame.index.name = "scheme"
     return frame.round(ours.spec.decimals) + 0.0  # + 0.0: no negative zeros
+
+
+def reference_html(tables: dict[str, PaperTable], paper: dict[str, pd.DataFrame], label: str = OURS_SOURCE) -> str:
+    """Each of ``tables`` (Tables I-IV in order, those present) beside the
+    paper's (:func:`reference_frame`, ours under ``label``), as one HTML
+    fragment: a caption line, then the table at the paper's precision."""
+    parts = []
+    for key in [spec.key for spec in TABLE_SPECS if spec.key in tables]:
+        table = tables[key]
+        d = table.spec.decimals
+        frame = reference_frame(table, paper[key], label)
+        parts.append(f"<p><b>Table {key}.</b> {html.escape(table.spec.caption)}: {html.escape(label)} beside the "
+                     f"{html.escape(PAPER_SOURCE)}, the paper's published values from its text (not computed here)</p>")
+        parts.append(frame.to_html(float_format=lambda v, d=d: f"{v:.{d}f}", na_rep="-"))
+    return "".join(parts)
 
 
 def paper_differences(tables: dict[str, pd.DataFrame], baseline: str = "baseline") -> dict[str, pd.DataFrame]:
