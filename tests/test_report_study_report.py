@@ -114,3 +114,9 @@ def test_bad_report_options_are_refused_before_anything_is_written(study, tmp_pa
     assert cli.main(["study", "--dir", str(study), "--report", str(out), *argv]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0] and not out.exists()
+
+
+def test_report_options_without_report_are_refused(study, capsys):
+    assert cli.main(["study", "--dir", str(study), "--status", "--paper", "paper.md"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected --report with them" in err[0]

@@ -33,7 +33,7 @@ def register(subparsers) -> None:
                         help="write the study's findings so far as markdown (runs, constant-velocity check, "
                              "Tables I-IV, the paper's findings; report.study_report) to FILE, or to the "
                              "terminal without one; train nothing")
-    parser.add_argument("--bootstrap-resamples", type=int, default=2000, metavar="N",
+    parser.add_argument("--bootstrap-resamples", type=int, default=None, metavar="N",
                         help="paired-bootstrap resamples per cell of --report (default 2000)")
     parser.add_argument("--paper", default=None, metavar="MARKDOWN",
                         help="the paper's text, for its own differences beside each finding of --report "
@@ -62,11 +62,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-runs: expected >= 1, got {args.max_runs}")
     if args.threads < 0:
         raise ValueError(f"--threads: expected >= 0, got {args.threads}")
-    if args.bootstrap_resamples < 1:
-        raise ValueError(f"--bootstrap-resamples: expected >= 1, got {args.bootstrap_resamples}")
+    if args.report is None and (args.bootstrap_resamples is not None or args.paper is not None):
+        raise ValueError("--bootstrap-resamples and --paper shape the page of --report; expected --report with them")
+    resamples = 2000 if args.bootstrap_resamples is None else args.bootstrap_resamples
+    if resamples < 1:
+        raise ValueError(f"--bootstrap-resamples: expected >= 1, got {resamples}")
     study_dir = Path(os.path.abspath(args.dir)) if args.dir else paths.REPO_ROOT / "results" / "city_study"
     if args.report is not None:
-        return write_report(study_dir, args.report, args.bootstrap_resamples, args.paper)
+        return write_report(study_dir, args.report, resamples, args.paper)
     status = study_status(study_dir)
     print(status[STATUS_COLUMNS].to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.2f}"))
     print(study_progress(status, paths.portable(study_dir)))

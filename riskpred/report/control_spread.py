@@ -86,7 +86,7 @@ def _read(model: Trajectron, batch: Batch, terms: bool) -> _Readout:
     draws from the caller's random state)."""
     node = model.node_model(batch.node_type)
     if terms and node.cfg.latent_train_mode != "enumerate":
-        raise ValueError(f"step_log_terms: latent_train_mode={node.cfg.latent_train_mode!r} has no mixture "
+        raise ValueError(f"control spread: latent_train_mode={node.cfg.latent_train_mode!r} has no mixture "
                          "over the latent values; expected 'enumerate'")
     was_training = model.training
     model.eval()

@@ -21,9 +21,8 @@ from riskpred.report.bootstrap import BootstrapConfig
 from riskpred.report.claims import check_claims
 from riskpred.report.slices import SliceConfig
 from riskpred.report.study import evaluated_results, study_progress, study_status, study_versus_constant_velocity
-from riskpred.report.tables import build_paper_tables, to_markdown
+from riskpred.report.tables import TABLE_SPECS, build_paper_tables, to_markdown
 
-TABLE_ORDER = ("I", "II", "III", "IV")
 RUN_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours", "device", "threads"]
 
 
@@ -69,7 +68,7 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
               f"{100 * bootstrap.confidence:.0f} % paired-bootstrap interval.", "", frame_markdown(versus)]
     tables = build_paper_tables(results, slices, bootstrap)
     parts += ["## Tables I-IV on the evaluated runs", ""]
-    parts += [to_markdown(tables[key]) for key in TABLE_ORDER if key in tables]
+    parts += [to_markdown(tables[spec.key]) for spec in TABLE_SPECS if spec.key in tables]
     parts += ["## The paper's findings", ""] + _claims_part(check_claims(tables, paper=paper), results)
     return "\n".join(parts)
 
