@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report import BootstrapConfig, build_paper_tables
-from riskpred.report.claims import Claim, check_claims, verdict
+from riskpred.report.claims import Claim, check_claims, seeds_evaluated, verdict, verdict_counts
 from riskpred.report.results import RESULT_COLUMNS
 
 
@@ -54,3 +54,11 @@ def test_a_difference_inside_the_seed_spread_is_not_a_finding():
     out = check_claims(tables, claim)
     assert out.loc[0, "verdict"] == "within seed noise"
     assert np.isclose(out.loc[0, "baseline_seed_std"], 0.3 / np.sqrt(2), atol=0.01)
+
+
+def test_verdicts_are_counted_and_seeds_listed_in_the_papers_order():
+    claims = pd.DataFrame({"verdict": ["supported", "not resolved", "supported", "contradicted"]})
+    assert verdict_counts(claims) == "2 supported, 1 not resolved, 1 contradicted of 4 findings"
+    results = pd.DataFrame({"scheme": ["non_stationary", "baseline", "baseline", "location_risk", "baseline"],
+                            "seed": [0, 1, 0, 2, 1]})
+    assert seeds_evaluated(results) == "baseline 0, 1; location_risk 2; non_stationary 0"

@@ -8,9 +8,10 @@ import pytest
 
 from riskpred import cli
 from riskpred.report.bootstrap import BootstrapConfig
+from riskpred.report.markdown import frame_markdown, markdown_table
 from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import run_folder
-from riskpred.report.study_report import frame_markdown, study_report
+from riskpred.report.study_report import study_report
 
 GAIN = 0.5  # m: location_risk's most-likely FDE is the baseline's minus this, on every vehicle
 
@@ -93,6 +94,7 @@ def test_a_study_with_nothing_evaluated_says_so(tmp_path):
 def test_frame_markdown_shows_missing_values_as_a_dash():
     frame = pd.DataFrame({"a": [1.23456, np.nan], "b": ["x|y", None], "c": pd.array([2, None], dtype="Int64")})
     assert frame_markdown(frame, 2) == "| a | b | c |\n|---|---|---|\n| 1.23 | x\\|y | 2 |\n| - | - | - |\n"
+    assert markdown_table(["a|b"], [["`x`"]]) == ["| a\\|b |", "|---|", "| `x` |"]  # header cells escaped too
 
 
 def test_the_command_writes_the_page(study, tmp_path, capsys):

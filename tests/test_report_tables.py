@@ -12,6 +12,8 @@ from riskpred.report import (
     paired_bootstrap,
     per_example,
     slice_masks,
+    tables_html,
+    tables_markdown,
     to_html,
     to_markdown,
 )
@@ -113,6 +115,16 @@ def test_location_tables_match_the_categories():
     assert list(t4.values.columns.get_level_values("slice")[:3]) == ["all", "L", "H"]
     assert t4.counts.loc["baseline", (1.0, "L")] == 1 and t4.counts.loc["baseline", (1.0, "H")] == 2
     assert "0.010 (n=1)" in to_markdown(t4)  # pedestrian baseline L @1s, 3 decimals as the paper
+
+
+def test_the_tables_are_written_in_the_papers_order_whatever_the_dicts():
+    tables = build_paper_tables(known_results(), bootstrap=BootstrapConfig(n_resamples=50))
+    shuffled = {key: tables[key] for key in ("IV", "II", "I")}  # Table III left out, the rest out of order
+    assert tables_html(shuffled) == to_html(tables["I"]) + to_html(tables["II"]) + to_html(tables["IV"])
+    assert [page.split(".**")[0] for page in tables_markdown(shuffled)] == ["**Table I", "**Table II", "**Table IV"]
+    # every markdown row has as many cells as the header: the slice row and the difference rows too
+    rows = [line for line in tables_markdown(tables)[0].splitlines() if line.startswith("|")]
+    assert len({line.count(" | ") for line in rows if not line.startswith("|---")}) == 1
 
 
 def test_seeds_are_averaged_and_missing_examples_counted(tmp_path):

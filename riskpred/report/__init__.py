@@ -10,12 +10,22 @@ from riskpred.report.slices import (
     per_example,
     slice_masks,
 )
-from riskpred.report.tables import TABLE_SPECS, PaperTable, build_paper_tables, build_table, to_html, to_markdown
+from riskpred.report.tables import (
+    TABLE_SPECS,
+    PaperTable,
+    build_paper_tables,
+    build_table,
+    tables_html,
+    tables_markdown,
+    to_html,
+    to_markdown,
+)
 
 __all__ = [
     "BootstrapConfig", "BootstrapResult", "paired_bootstrap", "SliceConfig", "binned_difference",
     "location_category", "map_bin_difference", "paired_difference", "per_example", "slice_masks",
-    "TABLE_SPECS", "PaperTable", "build_paper_tables", "build_table", "to_html", "to_markdown",
+    "TABLE_SPECS", "PaperTable", "build_paper_tables", "build_table", "tables_html", "tables_markdown", "to_html",
+    "to_markdown",
     "default_paper_path", "paper_differences", "paper_tables", "reference_frame",
 ]
 from riskpred.report.validation import (  # noqa: E402  the baseline-validation chapter (06)

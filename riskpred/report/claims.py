@@ -27,6 +27,7 @@ import pandas as pd
 
 from riskpred.report.bootstrap import interval_side
 from riskpred.report.paper_reference import paper_differences
+from riskpred.report.slices import ordered_schemes
 from riskpred.report.tables import PaperTable
 from riskpred.risk.weights import WeightScheme
 
@@ -127,3 +128,19 @@ def verdict(low: float, high: float, improves: bool) -> str:
     if side == 0:
         return "not resolved"
     return "supported" if (side < 0) == improves else "contradicted"
+
+
+def verdict_counts(claims: pd.DataFrame) -> str:
+    """How many findings got each verdict, most frequent first: e.g. ``4 supported,
+    2 contradicted of 6 findings`` (``claims``: ``check_claims``)."""
+    counts = claims["verdict"].value_counts()
+    return ", ".join(f"{n} {v}" for v, n in counts.items()) + f" of {len(claims)} findings"
+
+
+def seeds_evaluated(results: pd.DataFrame) -> str:
+    """Which seeds of each scheme a result table holds, e.g. ``baseline 0, 1;
+    location_risk 0`` (schemes in the paper's order, seeds ascending), so
+    that a verdict says how many trainings stand behind it."""
+    seeds = results.groupby("scheme")["seed"].unique()
+    return "; ".join(f"{scheme} {', '.join(map(str, sorted(seeds[scheme])))}"
+                     for scheme in ordered_schemes(seeds.index))

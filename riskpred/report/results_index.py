@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from riskpred import paths
+from riskpred.report.markdown import markdown_table
 from riskpred.report.validation import load_runs, reproduce_command
 
 NOTHING_IN_PROGRESS = "No run is in progress now"
@@ -105,7 +106,6 @@ def render_readme(results_root: Path | None = None) -> str:
     root = Path(results_root) if results_root else paths.REPO_ROOT / "results"
     rows = _eth_ucy_rows(root / "eth_ucy") + _eth_ucy_rows(root / "eth_ucy_released")
     header = ["run", "data", "epochs", "derivative", "metrics", "commit", "command to reproduce"]
-    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    table += ["| " + " | ".join(row) + " |" for row in rows]
+    table = markdown_table(header, rows)
     return "\n".join([INTRO, "## Runs", "", *table, "", _in_progress_section(root / "eth_ucy_in_progress"),
                       CONTINUE.rstrip("\n")]) + "\n"

@@ -14,32 +14,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.claims import check_claims
+from riskpred.report.claims import check_claims, seeds_evaluated, verdict_counts
+from riskpred.report.markdown import frame_markdown
 from riskpred.report.slices import SliceConfig
 from riskpred.report.study import evaluated_results, study_progress, study_status, study_versus_constant_velocity
-from riskpred.report.tables import TABLE_SPECS, build_paper_tables, to_markdown
+from riskpred.report.tables import build_paper_tables, tables_markdown
 
 RUN_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours", "device", "threads"]
-
-
-def frame_markdown(frame: pd.DataFrame, decimals: int = 3) -> str:
-    """A data frame as a markdown table: its columns as the header, floats at
-    ``decimals`` places, NaN and missing values as ``-``; the index is not
-    shown (reset it first to keep it)."""
-    def cell(value) -> str:
-        if value is None or value is pd.NA or (isinstance(value, (float, np.floating)) and not np.isfinite(value)):
-            return "-"
-        if isinstance(value, (float, np.floating)):
-            return f"{value:.{decimals}f}"
-        return str(value).replace("|", "\\|")
-
-    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|---" * len(frame.columns) + "|"]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines) + "\n"
 
 
 def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None = None,
@@ -68,7 +52,7 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
               f"{100 * bootstrap.confidence:.0f} % paired-bootstrap interval.", "", frame_markdown(versus)]
     tables = build_paper_tables(results, slices, bootstrap)
     parts += ["## Tables I-IV on the evaluated runs", ""]
-    parts += [to_markdown(tables[spec.key]) for spec in TABLE_SPECS if spec.key in tables]
+    parts += tables_markdown(tables)
     parts += ["## The paper's findings", ""] + _claims_part(check_claims(tables, paper=paper), results)
     return "\n".join(parts)
 
@@ -77,10 +61,7 @@ def _claims_part(claims: pd.DataFrame, results: pd.DataFrame) -> list[str]:
     """The findings' table and a sentence counting the verdicts (lines of markdown)."""
     if claims.empty:
         return ["No scheme besides the baseline is evaluated yet: no finding to check.", ""]
-    seeds = results.groupby("scheme")["seed"].unique()
-    listed = "; ".join(f"{scheme} {', '.join(map(str, sorted(v)))}" for scheme, v in seeds.items())
     shown = claims.drop(columns=[c for c in ("paper_baseline", "paper_value") if c in claims.columns])
     shown = shown.assign(horizon_s=shown["horizon_s"].map("{:g}".format))
-    counts = claims["verdict"].value_counts()
-    return [f"Seeds evaluated: {listed}.", "", frame_markdown(shown),
-            ", ".join(f"{n} {verdict}" for verdict, n in counts.items()) + f" of {len(claims)} findings.", ""]
+    return [f"Seeds evaluated: {seeds_evaluated(results)}.", "", frame_markdown(shown),
+            verdict_counts(claims) + ".", ""]

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
+from riskpred.report.markdown import markdown_table
 from riskpred.report.slices import SliceConfig, ordered_schemes, paired_difference, per_example, slice_masks
 from riskpred.risk.weights import SCHEMES
 
@@ -186,18 +187,14 @@ def to_markdown(table: PaperTable) -> str:
     """The table as markdown: values with counts (best in bold), then differences to the baseline."""
     groups, slices, value_rows, diff_rows = _layout(table)
     # a group header only on the first column of each horizon, as the paper prints it
-    shown = [g if i == 0 or g != groups[i - 1] else "" for i, g in enumerate(groups)]
+    header = ["Model", *(g if i == 0 or g != groups[i - 1] else "" for i, g in enumerate(groups))]
     conf = round(100 * table.bootstrap.confidence)
-    lines = [f"**Table {table.spec.key}.** {table.spec.caption} ({_legend(table)})",
-             "", "| Model | " + " | ".join(shown) + " |", "|---" * (len(groups) + 1) + "|",
-             "| | " + " | ".join(slices) + " |"]
-    lines += ["| " + " | ".join(r) + " |" for r in value_rows]
+    lines = [f"**Table {table.spec.key}.** {table.spec.caption} ({_legend(table)})", "",
+             *markdown_table(header, [["", *slices], *value_rows])]
     if diff_rows:
         lines += ["", f"Difference to {SCHEME_LABELS.get(table.baseline, table.baseline)} (scheme minus "
                   f"baseline, negative = better) with its {conf}% paired-bootstrap CI over the same examples; "
-                  "* = CI excludes 0", "", "| Model | " + " | ".join(shown) + " |",
-                  "|---" * (len(groups) + 1) + "|", "| | " + " | ".join(slices) + " |"]
-        lines += ["| " + " | ".join(r) + " |" for r in diff_rows]
+                  "* = CI excludes 0", "", *markdown_table(header, [["", *slices], *diff_rows])]
     return "\n".join(lines) + "\n"
 
 
@@ -231,3 +228,13 @@ def to_html(table: PaperTable) -> str:
         out += (f"<table><caption>Difference to the baseline with its paired-bootstrap CI; * = CI excludes 0"
                 f"</caption><thead>{head}</thead><tbody>{body(diff_rows)}</tbody></table>")
     return out
+
+
+def tables_markdown(tables: dict[str, PaperTable]) -> list[str]:
+    """Each of ``tables`` (``build_paper_tables``) as markdown, in the paper's order I-IV."""
+    return [to_markdown(tables[spec.key]) for spec in TABLE_SPECS if spec.key in tables]
+
+
+def tables_html(tables: dict[str, PaperTable]) -> str:
+    """``tables`` (``build_paper_tables``) as one HTML fragment, in the paper's order I-IV."""
+    return "".join(to_html(tables[spec.key]) for spec in TABLE_SPECS if spec.key in tables)
