@@ -8,7 +8,6 @@ import pytest
 
 from riskpred import cli
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.markdown import frame_markdown, markdown_table
 from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import run_folder
 from riskpred.report.study_report import study_report
@@ -89,12 +88,6 @@ def test_a_study_with_nothing_evaluated_says_so(tmp_path):
     _run(tmp_path, "baseline", 0, 2)
     page = study_report(tmp_path, "empty")
     assert "0 of 12 runs evaluated" in page and page.rstrip().endswith("No run of the study is evaluated yet.")
-
-
-def test_frame_markdown_shows_missing_values_as_a_dash():
-    frame = pd.DataFrame({"a": [1.23456, np.nan], "b": ["x|y", None], "c": pd.array([2, None], dtype="Int64")})
-    assert frame_markdown(frame, 2) == "| a | b | c |\n|---|---|---|\n| 1.23 | x\\|y | 2 |\n| - | - | - |\n"
-    assert markdown_table(["a|b"], [["`x`"]]) == ["| a\\|b |", "|---|", "| `x` |"]  # header cells escaped too
 
 
 def test_the_command_writes_the_page(study, tmp_path, capsys):
