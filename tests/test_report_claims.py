@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from riskpred.report import BootstrapConfig, build_paper_tables
 from riskpred.report.claims import Claim, check_claims, seeds_evaluated, verdict, verdict_counts
@@ -53,7 +54,46 @@ def test_a_difference_inside_the_seed_spread_is_not_a_finding():
     tables = build_paper_tables(results, bootstrap=BootstrapConfig(n_resamples=300))
     out = check_claims(tables, claim)
     assert out.loc[0, "verdict"] == "within seed noise"
-    assert np.isclose(out.loc[0, "baseline_seed_std"], 0.3 / np.sqrt(2), atol=0.01)
+    # pooled over the one scheme with two seeds: their std, times sqrt(1/1 + 1/2) for a 1-seed scheme
+    assert np.isclose(out.loc[0, "seed_se"], 0.3 / np.sqrt(2) * np.sqrt(1.5), atol=0.01)
+    assert out.loc[0, "seed_df"] == 1
+    by_baseline = check_claims(tables, claim, noise="baseline")
+    assert np.isclose(by_baseline.loc[0, "seed_se"], 0.3 / np.sqrt(2), atol=0.01)
+
+
+def _seeded(scheme: str, offsets: list[float], shift: float) -> pd.DataFrame:
+    """``_results(shift)``'s rows of ``scheme``, once per seed, each seed's FDE moved by its offset (m)."""
+    rows = _results(shift)
+    one = rows[rows["scheme"] == ("baseline" if scheme == "baseline" else "location_risk")]
+    return pd.concat([one.assign(scheme=scheme, seed=k, fde_ml=one["fde_ml"] + off)
+                      for k, off in enumerate(offsets)], ignore_index=True)
+
+
+def test_the_pooled_rule_hears_every_schemes_seeds():
+    """The baseline's two seeds agree (0.01 m apart) but location_risk's differ
+    by 0.6 m: by the baseline's spread alone its 0.2 m gain is a finding; pooled
+    over both schemes it is within seed noise."""
+    results = pd.concat([_seeded("baseline", [0.0, 0.01], 0.0),
+                         _seeded("location_risk", [-0.3, 0.3], -0.2)], ignore_index=True)
+    tables = build_paper_tables(results, bootstrap=BootstrapConfig(n_resamples=300))
+    claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
+    assert check_claims(tables, claim, noise="baseline").loc[0, "verdict"] == "supported"
+    pooled = check_claims(tables, claim)
+    assert pooled.loc[0, "verdict"] == "within seed noise" and pooled.loc[0, "seed_df"] == 2
+    # std of each scheme's two seed means (ddof 1), pooled with one degree of freedom each; sqrt(1/2 + 1/2)
+    expected = np.sqrt((0.01 ** 2 / 2 + 0.6 ** 2 / 2) / 2)
+    assert np.isclose(pooled.loc[0, "seed_se"], expected, rtol=1e-6)
+
+
+def test_without_two_seeds_of_any_scheme_the_interval_alone_decides():
+    tables = build_paper_tables(_results(-0.005), bootstrap=BootstrapConfig(n_resamples=300))
+    claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
+    for rule in ("pooled", "baseline"):
+        out = check_claims(tables, claim, noise=rule)
+        assert np.isnan(out.loc[0, "seed_se"]) and out.loc[0, "seed_df"] == 0
+        assert out.loc[0, "verdict"] == "supported"  # a 5 mm gain on every example: the interval excludes 0
+    with pytest.raises(ValueError, match="noise: expected one of pooled, baseline; got 'poled'"):
+        check_claims(tables, claim, noise="poled")
 
 
 def test_verdicts_are_counted_and_seeds_listed_in_the_papers_order():

@@ -80,7 +80,11 @@ def test_the_page_gives_the_known_differences_and_verdicts(study):
     assert all_vehicles[-1] == "supported"
     pedestrians = claims["Location-Risk improves pedestrians slightly (Table IV)"]
     assert float(pedestrians[4]) == pytest.approx(-0.01, abs=1e-3)  # the baseline's seed mean alone
-    assert pedestrians[-1] == "within seed noise"  # |difference| <= twice the seeds' std (0.014 m)
+    # |difference| <= twice its seed standard error: the baseline's seed std (0.014 m), the one scheme
+    # with two seeds, times sqrt(1/1 + 1/2) for location_risk's one seed against the baseline's two
+    assert pedestrians[-1] == "within seed noise"
+    assert float(pedestrians[7]) == pytest.approx(0.02 / np.sqrt(2) * np.sqrt(1.5), abs=1e-3)
+    assert "pooled over every scheme with two or more seeds, `seed_df` degrees of freedom" in page
     assert page.rstrip().endswith("3 supported, 2 within seed noise of 5 findings.")
 
 
@@ -97,6 +101,11 @@ def test_the_command_writes_the_page(study, tmp_path, capsys):
     assert page.startswith("# The study so far") and "Location-Risk improves all vehicles" in page
     assert cli.main(["study", "--dir", str(study), "--report", "--bootstrap-resamples", "100"]) == 0
     assert capsys.readouterr().out.split("\n", 1)[1] == page  # to the terminal: the same page
+    assert cli.main(["study", "--dir", str(study), "--report", str(out), "--bootstrap-resamples", "100",
+                     "--seed-noise", "baseline"]) == 0
+    by_baseline = out.read_text()
+    assert "the standard deviation of the baseline's seeds in the cell" in by_baseline
+    assert _claims_rows(by_baseline)["Location-Risk improves pedestrians slightly (Table IV)"][7] == "0.014"
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -112,6 +121,7 @@ def test_bad_report_options_are_refused_before_anything_is_written(study, tmp_pa
 
 
 def test_report_options_without_report_are_refused(study, capsys):
-    assert cli.main(["study", "--dir", str(study), "--status", "--paper", "paper.md"]) != 0
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "expected --report with them" in err[0]
+    for option in (["--paper", "paper.md"], ["--seed-noise", "baseline"]):
+        assert cli.main(["study", "--dir", str(study), "--status", *option]) != 0
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "expected --report with them" in err[0]

@@ -35,6 +35,10 @@ def register(subparsers) -> None:
                              "terminal without one; train nothing")
     parser.add_argument("--bootstrap-resamples", type=int, default=None, metavar="N",
                         help="paired-bootstrap resamples per cell of --report (default 2000)")
+    parser.add_argument("--seed-noise", choices=("pooled", "baseline"), default=None,
+                        help="the seed standard error that makes a finding of --report 'within seed noise': "
+                             "pooled over every scheme's seeds (default) or the baseline's seeds alone "
+                             "(report.claims)")
     parser.add_argument("--paper", default=None, metavar="MARKDOWN",
                         help="the paper's text, for its own differences beside each finding of --report "
                              "(default: $RISKPRED_PAPER, else beside the public data, where present)")
@@ -62,14 +66,15 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-runs: expected >= 1, got {args.max_runs}")
     if args.threads < 0:
         raise ValueError(f"--threads: expected >= 0, got {args.threads}")
-    if args.report is None and (args.bootstrap_resamples is not None or args.paper is not None):
-        raise ValueError("--bootstrap-resamples and --paper shape the page of --report; expected --report with them")
+    if args.report is None and any(v is not None for v in (args.bootstrap_resamples, args.paper, args.seed_noise)):
+        raise ValueError("--bootstrap-resamples, --seed-noise and --paper shape the page of --report; "
+                         "expected --report with them")
     resamples = 2000 if args.bootstrap_resamples is None else args.bootstrap_resamples
     if resamples < 1:
         raise ValueError(f"--bootstrap-resamples: expected >= 1, got {resamples}")
     study_dir = Path(os.path.abspath(args.dir)) if args.dir else paths.REPO_ROOT / "results" / "city_study"
     if args.report is not None:
-        return write_report(study_dir, args.report, resamples, args.paper)
+        return write_report(study_dir, args.report, resamples, args.paper, args.seed_noise or "pooled")
     status = study_status(study_dir)
     print(status[STATUS_COLUMNS].to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.2f}"))
     print(study_progress(status, paths.portable(study_dir)))
@@ -96,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None) -> int:
+def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None, seed_noise: str) -> int:
     """``--report``: the page of ``report.study_report`` to ``out`` (``-``: the
     terminal), written whole or not at all; a ``--dir`` or given ``--paper``
     that is not there is refused before anything is computed."""
@@ -111,7 +116,7 @@ def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | No
     paper_file = Path(paper_path) if paper_path is not None else default_paper_path()
     paper = paper_tables(paper_file) if paper_file.is_file() else None
     text = study_report(study_dir, paths.portable(study_dir), bootstrap=BootstrapConfig(n_resamples=resamples),
-                        paper=paper)
+                        paper=paper, noise=seed_noise)
     if out == "-":
         print(text, end="")
     else:

@@ -8,11 +8,24 @@ verdict comes from the paired-bootstrap interval of that difference:
 when it lies on the other side, ``not resolved`` when it contains 0.
 
 The bootstrap interval only knows the noise of drawing test examples, not
-that of training: a model trained with another seed differs too. When the
-baseline was trained with several seeds, a difference no larger than
-``noise_factor`` times the standard deviation of the baseline's cell mean
-over its seeds (the table's ``seed_std``) is reported as ``within seed
-noise`` whatever its interval.
+that of training: a model trained with another seed differs too. A
+difference no larger than ``noise_factor`` times its seed standard error is
+reported as ``within seed noise`` whatever its interval. Two rules give that
+standard error (``SeedNoise``):
+
+- ``pooled`` (the default): the seed variance of a cell mean pooled over
+  every scheme with at least two seeds in the cell (each weighted by its
+  seeds less one, as in a one-way analysis of variance), times ``1 / n_scheme
+  + 1 / n_baseline``, the standard error of a difference of two seed means.
+  Every retrained model tells how far training moves a cell, whatever its
+  scheme; two seeds of one scheme alone give an estimate with one degree of
+  freedom, which can land near zero by chance.
+- ``baseline``: the standard deviation of the baseline's cell mean over its
+  seeds (the table's ``seed_std``), the rule of the first versions of this
+  check, kept for comparison.
+
+Where fewer than two seeds of any scheme are in the cell, the rule has no
+estimate (NaN) and the interval alone decides.
 
 Given the paper's own tables (``riskpred.report.paper_reference``), each row
 also shows the paper's baseline, scheme value and difference in that cell, and
@@ -21,6 +34,7 @@ also shows the paper's baseline, scheme value and difference in that cell, and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 import pandas as pd
@@ -60,14 +74,49 @@ PAPER_CLAIMS = (
 )
 
 
+class SeedNoise(str, Enum):
+    """How a claim's seed standard error is estimated (the module's docstring says why)."""
+    POOLED = "pooled"
+    BASELINE = "baseline"
+
+    @classmethod
+    def parse(cls, rule: SeedNoise | str) -> SeedNoise:
+        """``rule`` as a member; a ValueError naming the choices otherwise."""
+        try:
+            return cls(rule)
+        except ValueError:
+            raise ValueError(f"noise: expected one of {', '.join(m.value for m in cls)}; got {rule!r}") from None
+
+
+def seed_standard_error(table: PaperTable, scheme: str, column: tuple[float, str],
+                        rule: SeedNoise | str = SeedNoise.POOLED) -> tuple[float, int]:
+    """The seed standard error of ``scheme``'s difference to the baseline in
+    ``column`` (the metric's unit) and the degrees of freedom behind it, by
+    ``rule``; (NaN, 0) where no scheme of the cell has two seeds."""
+    rule = SeedNoise.parse(rule)
+    std, seeds = table.seed_std[column], table.seeds[column]
+    if rule is SeedNoise.BASELINE:
+        n = int(seeds[table.baseline])
+        return (float(std[table.baseline]), n - 1) if n > 1 else (np.nan, 0)
+    replicated = seeds[seeds > 1].index
+    df = int((seeds[replicated] - 1).sum())
+    if df == 0:
+        return np.nan, 0
+    variance = float(((seeds[replicated] - 1) * std[replicated] ** 2).sum()) / df
+    return float(np.sqrt(variance * (1 / seeds[scheme] + 1 / seeds[table.baseline]))), df
+
+
 def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPER_CLAIMS,
-                 noise_factor: float = 2.0, paper: dict[str, pd.DataFrame] | None = None) -> pd.DataFrame:
+                 noise_factor: float = 2.0, noise: SeedNoise | str = SeedNoise.POOLED,
+                 paper: dict[str, pd.DataFrame] | None = None) -> pd.DataFrame:
     """One row per claim: the measured difference, its interval, the matched
-    example count, the baseline's seed standard deviation in that cell (NaN
-    with one baseline seed) and the verdict. Claims whose cell is absent are
-    skipped. With ``paper`` (``paper_reference.paper_tables``), the
+    example count, the seed standard error of the difference by ``noise``
+    (``seed_se``, NaN where no scheme has two seeds in the cell) with its
+    degrees of freedom (``seed_df``), and the verdict. Claims whose cell is
+    absent are skipped. With ``paper`` (``paper_reference.paper_tables``), the
     columns ``paper_baseline``, ``paper_value`` and ``paper_difference`` give
     the paper's numbers in the claim's cell (NaN where the paper lacks it)."""
+    noise = SeedNoise.parse(noise)
     rows = []
     for claim in claims:
         table = tables.get(claim.table)
@@ -78,12 +127,12 @@ def check_claims(tables: dict[str, PaperTable], claims: tuple[Claim, ...] = PAPE
         low = float(table.ci_low.loc[claim.scheme, column])
         high = float(table.ci_high.loc[claim.scheme, column])
         n = int(table.diff_counts.loc[claim.scheme, column])
-        seed_std = float(table.seed_std.loc[table.baseline, column])
+        se, df = seed_standard_error(table, claim.scheme, column, noise)
         result = verdict(low, high, claim.improves)
-        if np.isfinite(seed_std) and abs(diff) <= noise_factor * seed_std:
+        if np.isfinite(se) and abs(diff) <= noise_factor * se:
             result = "within seed noise"
         rows.append({"claim": claim.text, "horizon_s": claim.horizon_s, "slice": claim.slice, "examples": n,
-                     "difference": diff, "ci_low": low, "ci_high": high, "baseline_seed_std": seed_std,
+                     "difference": diff, "ci_low": low, "ci_high": high, "seed_se": se, "seed_df": df,
                      "verdict": result})
         if paper is not None:
             rows[-1].update(_paper_cell(paper, claim))

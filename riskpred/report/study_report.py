@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.claims import check_claims, seeds_evaluated, verdict_counts
+from riskpred.report.claims import SeedNoise, check_claims, seeds_evaluated, verdict_counts
 from riskpred.report.markdown import frame_markdown
 from riskpred.report.slices import SliceConfig
 from riskpred.report.study import evaluated_results, study_progress, study_status, study_versus_constant_velocity
@@ -28,14 +28,15 @@ RUN_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_h
 
 def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None = None,
                  bootstrap: BootstrapConfig | None = None, horizon_s: float = 3.0,
-                 paper: dict[str, pd.DataFrame] | None = None) -> str:
+                 paper: dict[str, pd.DataFrame] | None = None, noise: SeedNoise | str = SeedNoise.POOLED) -> str:
     """The page, markdown. ``study_dir`` holds the run folders
     (``report.study.run_folder``), named ``label`` on the page; ``slices`` and
     ``bootstrap`` are those of the tables and the constant-velocity check
     (defaults: the paper's slices, 2000 resamples); ``horizon_s`` the horizon
     of the constant-velocity check (s); ``paper``
     (``paper_reference.paper_tables``) adds the paper's own difference to each
-    finding. Before any run is evaluated the page says so after the runs'
+    finding; ``noise`` is the seed-noise rule of the findings
+    (``claims.SeedNoise``). Before any run is evaluated the page says so after the runs'
     states."""
     slices, bootstrap = slices or SliceConfig(), bootstrap or BootstrapConfig()
     status = study_status(study_dir)
@@ -53,15 +54,23 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     tables = build_paper_tables(results, slices, bootstrap)
     parts += ["## Tables I-IV on the evaluated runs", ""]
     parts += tables_markdown(tables)
-    parts += ["## The paper's findings", ""] + _claims_part(check_claims(tables, paper=paper), results)
+    parts += ["## The paper's findings", ""] + _claims_part(
+        check_claims(tables, paper=paper, noise=noise), results, SeedNoise.parse(noise))
     return "\n".join(parts)
 
 
-def _claims_part(claims: pd.DataFrame, results: pd.DataFrame) -> list[str]:
-    """The findings' table and a sentence counting the verdicts (lines of markdown)."""
+NOISE_RULES = {SeedNoise.POOLED: "the seed variance of the cell pooled over every scheme with two or more seeds",
+               SeedNoise.BASELINE: "the standard deviation of the baseline's seeds in the cell"}
+
+
+def _claims_part(claims: pd.DataFrame, results: pd.DataFrame, noise: SeedNoise) -> list[str]:
+    """The findings' table, the rule behind ``within seed noise`` and a sentence
+    counting the verdicts (lines of markdown)."""
     if claims.empty:
         return ["No scheme besides the baseline is evaluated yet: no finding to check.", ""]
     shown = claims.drop(columns=[c for c in ("paper_baseline", "paper_value") if c in claims.columns])
     shown = shown.assign(horizon_s=shown["horizon_s"].map("{:g}".format))
-    return [f"Seeds evaluated: {seeds_evaluated(results)}.", "", frame_markdown(shown),
+    rule = (f"A difference no larger than twice its seed standard error `seed_se` ({NOISE_RULES[noise]}, "
+            "`seed_df` degrees of freedom) is `within seed noise`, whatever its interval.")
+    return [f"Seeds evaluated: {seeds_evaluated(results)}.", "", rule, "", frame_markdown(shown),
             verdict_counts(claims) + ".", ""]
