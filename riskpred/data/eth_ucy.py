@@ -16,7 +16,7 @@ import pandas as pd
 
 from .config import NODE_TYPE_IDS, DataConfig, eth_ucy_config
 from .nuscenes import scene_report
-from .scenes import SceneArrays, contiguous_tracks
+from .scenes import SceneArrays, contiguous_tracks, kept_observations, on_frame_grid
 from .smoothing import track_states
 
 SPLITS = ("eth", "hotel", "univ", "zara1", "zara2")
@@ -48,12 +48,8 @@ def read_eth_ucy_file(path: Path, name: str, config: DataConfig, counts: Counter
     if not keep.any():
         counts["scene_without_agents"] += 1
         return None
-    remap = np.cumsum(keep) - 1
-    rows = keep[codes]
-    a, f = remap[codes[rows]], frame[rows]
-    k = int(keep.sum())
-    pos_raw = np.full((k, num_frames, 2), np.nan)
-    pos_raw[a, f] = raw[rows]
+    rows, agent, k = kept_observations(codes, keep)
+    pos_raw = on_frame_grid(agent, frame[rows], raw[rows], k, num_frames)
     no = np.zeros(k, bool)
     state, stationary, curvature, length = track_states(
         pos_raw - origin, np.where(np.isnan(pos_raw[..., 0]), np.nan, 0.0), first[keep], last[keep], no, no,

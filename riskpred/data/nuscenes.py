@@ -20,7 +20,15 @@ from tqdm import tqdm
 
 from .config import NODE_TYPE_IDS, DataConfig
 from .maps import rasterise_scene
-from .scenes import ROLE_MOVING_VEHICLE, ROLE_OTHER, ROLE_VRU, SceneArrays, contiguous_tracks
+from .scenes import (
+    ROLE_MOVING_VEHICLE,
+    ROLE_OTHER,
+    ROLE_VRU,
+    SceneArrays,
+    contiguous_tracks,
+    kept_observations,
+    on_frame_grid,
+)
 from .smoothing import track_states
 
 TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose",
@@ -284,15 +292,10 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
     if not keep.any():
         counts["scene_without_agents"] += 1
         return None
-    remap = np.cumsum(keep) - 1
-    row_keep = keep[codes]
-    codes_k, frame_k = remap[codes[row_keep]], frame[row_keep]
-    num_k = int(keep.sum())
-    sub = rows[row_keep]
-    xy = np.full((num_k, num_frames, 2), np.nan)
-    xy[codes_k, frame_k] = sub[["x", "y"]].to_numpy()
-    heading = np.full((num_k, num_frames), np.nan)
-    heading[codes_k, frame_k] = sub["yaw"].to_numpy()
+    row_keep, codes_k, num_k = kept_observations(codes, keep)
+    frame_k, sub = frame[row_keep], rows[row_keep]
+    xy = on_frame_grid(codes_k, frame_k, sub[["x", "y"]].to_numpy(), num_k, num_frames)
+    heading = on_frame_grid(codes_k, frame_k, sub["yaw"].to_numpy(), num_k, num_frames)
     first_row = np.unique(codes_k, return_index=True)[1]
     agent_type = sub["type"].to_numpy()[first_row].astype(np.int8)
     is_robot = sub["robot"].to_numpy()[first_row].astype(bool)

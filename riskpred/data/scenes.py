@@ -154,3 +154,22 @@ def contiguous_tracks(codes: np.ndarray, frame: np.ndarray, num_agents: int, num
     counts["agent_fewer_than_2_annotations"] += int(too_short.sum())
     counts["agent_gap_in_frames"] += int(gap.sum())
     return first, last, ~(too_short | gap)
+
+
+def kept_observations(codes: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Which observations [M] (``codes``: agent index of each) belong to a
+    kept agent (``keep`` [A], from ``contiguous_tracks``), the index of each
+    such observation's agent among the kept ones [M'], in their order, and
+    how many agents are kept."""
+    rows = keep[codes]
+    return rows, (np.cumsum(keep) - 1)[codes[rows]], int(keep.sum())
+
+
+def on_frame_grid(agent: np.ndarray, frame: np.ndarray, values: np.ndarray, num_agents: int,
+                  num_frames: int) -> np.ndarray:
+    """``values`` [M', ...] of observations at (``agent``, ``frame``) [M'] laid
+    out as [num_agents, num_frames, ...] float64, NaN where an agent has no
+    observation."""
+    grid = np.full((num_agents, num_frames, *values.shape[1:]), np.nan)
+    grid[agent, frame] = values
+    return grid
