@@ -24,6 +24,7 @@ from riskpred import paths
 from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
 from riskpred.experiments.study import summary_metrics
 from riskpred.numerics import PORTABLE_CPU_NUMERICS
+from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.study import run_folder, study_status
 
@@ -66,32 +67,17 @@ def test_committed_checkpoint_reproduces_its_most_likely_errors(run, one_thread)
                                    err_msg=f"{_id(run)}: {column}")
 
 
-def _trained_portably(run) -> bool:
-    """Whether every training segment of ``run`` ran with ``--portable-numerics``."""
-    segments = json.loads((run / "checkpoints" / "train_log.json").read_text())["segments"]
-    return all("--portable-numerics" in segment["command"].split() for segment in segments)
-
-
-# The non-stationary weights change vehicles' weights alone, so a scheme with it and the scheme
-# without it train their pedestrian models on the same weights from the same seed.
-SAME_PEDESTRIAN_WEIGHTS = (("baseline", "non_stationary"), ("location_risk", "location_risk+non_stationary"))
 PAIRS = [(run_folder(STUDY, a, seed), run_folder(STUDY, b, seed))
          for a, b in SAME_PEDESTRIAN_WEIGHTS for seed in sorted(set(study_status(STUDY)["seed"]))]
-TWINS = [pair for pair in PAIRS if all(run in EVALUATED and _trained_portably(run) for run in pair)]
+TWINS = [pair for pair in PAIRS if all(run in EVALUATED and trained_portably(run) for run in pair)]
 
 
 @pytest.mark.parametrize("twins", TWINS, ids=[f"{_id(a)}={_id(b)}" for a, b in TWINS])
 def test_pedestrian_models_on_the_same_weights_and_numerics_are_the_same_model(twins):
     """Trained with ``--portable-numerics`` throughout, two runs of one seed
-    whose pedestrians carry the same weights give every pedestrian the same
-    errors and KDE NLL to the bit: a pedestrian difference between such runs
-    can only come from their numerics (the results README)."""
-    keys = ["scene", "t", "agent", "horizon_s"]
-    tables = []
-    for run in twins:
-        table = read_results(run / RESULT_FILE)
-        tables.append(table[table["node_type"] == "PEDESTRIAN"].sort_values(keys, kind="stable").reset_index(drop=True))
-    assert len(tables[0]) > 0 and tables[0][keys].equals(tables[1][keys])
-    for column in ("ade_ml", "fde_ml", "ade_best", "fde_best", "kde_nll", "fde_cv"):
-        np.testing.assert_array_equal(tables[0][column].to_numpy(), tables[1][column].to_numpy(),
-                                      err_msg=f"{_id(twins[0])} vs {_id(twins[1])}: {column}")
+    whose pedestrians carry the same weights (``report.replicas``) give every
+    pedestrian the same errors and KDE NLL to the bit: a pedestrian difference
+    between such runs can only come from their numerics (the results README)."""
+    compared = compare_pedestrians(*twins)
+    assert compared["examples"] > 0 and compared["identical"], f"{_id(twins[0])} vs {_id(twins[1])}: {compared}"
+    assert compared["max_abs_difference"] == 0.0

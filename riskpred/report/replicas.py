@@ -1,0 +1,96 @@
+"""Pedestrian models that the study trains twice: how far training numerics alone move a model.
+
+The non-stationary weights change vehicles' weights alone, so ``baseline``
+and ``non_stationary`` (and ``location_risk`` and
+``location_risk+non_stationary``) train their pedestrian models on the same
+weights from the same seed: the same computation. Trained under the same
+numerics (``--portable-numerics`` throughout) the two give every pedestrian
+the same errors to the bit; trained under different numerics (another
+instruction set of torch's kernels, another order of rounding), they give two
+models as far apart as two seeds. Each such pair of evaluated runs is thus a
+measured replica of training: the table says how far apart its pedestrian
+predictions are, and whether both runs trained portably.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskpred.report.results import RESULT_FILE, read_results
+from riskpred.report.study import run_folder
+from riskpred.risk.weights import WeightScheme
+
+# scheme pairs whose pedestrian examples carry the same weights
+SAME_PEDESTRIAN_WEIGHTS = ((WeightScheme.BASELINE.value, WeightScheme.NON_STATIONARY.value),
+                           (WeightScheme.LOCATION_RISK.value, WeightScheme.LOCATION_RISK_NON_STATIONARY.value))
+EXAMPLE_KEY = ("scene", "t", "agent", "horizon_s")
+COMPARED = ("ade_ml", "fde_ml", "ade_best", "fde_best", "kde_nll")
+REPLICA_COLUMNS = ("seed", "scheme", "twin", "portable", "twin_portable", "examples", "identical",
+                   "fde_ml", "twin_fde_ml", "mean_abs_difference", "max_abs_difference")
+
+
+def trained_portably(folder: str | Path) -> bool:
+    """Whether every training segment of the run in ``folder`` ran with
+    ``--portable-numerics`` (its ``checkpoints/train_log.json``)."""
+    log = json.loads((Path(folder) / "checkpoints" / "train_log.json").read_text())
+    return all("--portable-numerics" in segment["command"].split() for segment in log["segments"])
+
+
+def pedestrian_rows(folder: str | Path) -> pd.DataFrame:
+    """The pedestrian rows of an evaluated run's result table, in ``EXAMPLE_KEY`` order."""
+    table = read_results(Path(folder) / RESULT_FILE)
+    table = table[table["node_type"] == "PEDESTRIAN"]
+    return table.sort_values(list(EXAMPLE_KEY), kind="stable").reset_index(drop=True)
+
+
+def pedestrian_replicas(study_dir: str | Path, status: pd.DataFrame, horizon_s: float = 3.0) -> pd.DataFrame:
+    """``compare_pedestrians`` of every evaluated pair of
+    ``SAME_PEDESTRIAN_WEIGHTS`` of one seed (``status``:
+    ``report.study.study_status``), one row per pair, with its seed and
+    schemes."""
+    evaluated = {(row.scheme, row.seed) for row in status[status["evaluated"]].itertuples()}
+    rows = [{"seed": int(seed), "scheme": scheme, "twin": twin,
+             **compare_pedestrians(run_folder(study_dir, scheme, seed), run_folder(study_dir, twin, seed), horizon_s)}
+            for seed in sorted(status["seed"].unique()) for scheme, twin in SAME_PEDESTRIAN_WEIGHTS
+            if {(scheme, seed), (twin, seed)} <= evaluated]
+    return pd.DataFrame(rows, columns=list(REPLICA_COLUMNS))
+
+
+def compare_pedestrians(run: str | Path, twin: str | Path, horizon_s: float = 3.0) -> dict:
+    """Two evaluated runs' pedestrian models compared: whether each trained
+    portably, the examples at ``horizon_s``, whether every compared column
+    (``COMPARED``, every horizon) is equal to the bit, each run's mean
+    most-likely FDE at ``horizon_s`` (m) and the mean and largest absolute
+    difference of that FDE between the two, example by example (m). A
+    ValueError names a twin whose pedestrian examples are not the run's."""
+    a, b = pedestrian_rows(run), pedestrian_rows(twin)
+    key = list(EXAMPLE_KEY)
+    if not a[key].equals(b[key]):
+        raise ValueError(f"{Path(twin) / RESULT_FILE}: other pedestrian examples than {Path(run) / RESULT_FILE}; "
+                         "expected the same test split")
+    at = (a["horizon_s"] == horizon_s).to_numpy()
+    fde_a, fde_b = a["fde_ml"].to_numpy()[at], b["fde_ml"].to_numpy()[at]
+    gap = np.abs(fde_a - fde_b)
+    return {"portable": trained_portably(run), "twin_portable": trained_portably(twin), "examples": int(at.sum()),
+            "identical": all(np.array_equal(a[c].to_numpy(), b[c].to_numpy(), equal_nan=True) for c in COMPARED),
+            "fde_ml": float(fde_a.mean()) if at.any() else np.nan,
+            "twin_fde_ml": float(fde_b.mean()) if at.any() else np.nan,
+            "mean_abs_difference": float(gap.mean()) if at.any() else np.nan,
+            "max_abs_difference": float(gap.max()) if at.any() else np.nan}
+
+
+def seed_scale(study_dir: str | Path, status: pd.DataFrame, horizon_s: float = 3.0) -> str | None:
+    """One sentence (markdown) comparing the pedestrian models of the first two
+    evaluated baseline seeds as ``compare_pedestrians`` does: the scale
+    against which a replica pair's distance reads; None with fewer than two."""
+    seeds = sorted(status.loc[status["evaluated"] & (status["scheme"] == WeightScheme.BASELINE.value), "seed"])
+    if len(seeds) < 2:
+        return None
+    runs = (run_folder(study_dir, WeightScheme.BASELINE.value, seed) for seed in seeds[:2])
+    scale = compare_pedestrians(*runs, horizon_s=horizon_s)
+    return (f"For scale, baseline seeds {seeds[0]} and {seeds[1]}: mean most-likely FDE @{horizon_s:g} s "
+            f"{scale['fde_ml']:.3f} m and {scale['twin_fde_ml']:.3f} m, mean absolute difference "
+            f"{scale['mean_abs_difference']:.3f} m per pedestrian.")
