@@ -21,11 +21,11 @@ standard error (``SeedNoise``):
   scheme; two seeds of one scheme alone give an estimate with one degree of
   freedom, which can land near zero by chance.
 - ``baseline``: the standard deviation of the baseline's cell mean over its
-  seeds (the table's ``seed_std``), the rule of the first versions of this
-  check, kept for comparison.
+  seeds (the table's ``seed_std``): the spread of one baseline seed, from the
+  baseline's seeds alone, for comparison.
 
-Where fewer than two seeds of any scheme are in the cell, the rule has no
-estimate (NaN) and the interval alone decides.
+Where no scheme (``pooled``) or not the baseline (``baseline``) has two seeds
+in the cell, the rule has no estimate (NaN) and the interval alone decides.
 
 Given the paper's own tables (``riskpred.report.paper_reference``), each row
 also shows the paper's baseline, scheme value and difference in that cell, and
