@@ -15,6 +15,7 @@ STATUS_COLUMNS = ["scheme", "seed", "state", "running", "train_hours", "timed_ep
 
 
 def register(subparsers) -> None:
+    from riskpred.report.claims import SeedNoise
     from riskpred.report.study import STUDY_SEEDS
     from riskpred.risk.weights import SCHEMES
 
@@ -35,7 +36,7 @@ def register(subparsers) -> None:
                              "terminal without one; train nothing")
     parser.add_argument("--bootstrap-resamples", type=int, default=None, metavar="N",
                         help="paired-bootstrap resamples per cell of --report (default 2000)")
-    parser.add_argument("--seed-noise", choices=("pooled", "baseline"), default=None,
+    parser.add_argument("--seed-noise", choices=[rule.value for rule in SeedNoise], default=None,
                         help="the seed standard error that makes a finding of --report 'within seed noise': "
                              "pooled over every scheme's seeds (default) or the baseline's seeds alone "
                              "(report.claims)")
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--bootstrap-resamples: expected >= 1, got {resamples}")
     study_dir = Path(os.path.abspath(args.dir)) if args.dir else paths.REPO_ROOT / "results" / "city_study"
     if args.report is not None:
-        return write_report(study_dir, args.report, resamples, args.paper, args.seed_noise or "pooled")
+        return write_report(study_dir, args.report, resamples, args.paper, args.seed_noise)
     status = study_status(study_dir)
     print(status[STATUS_COLUMNS].to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.2f}"))
     print(study_progress(status, paths.portable(study_dir)))
@@ -101,11 +102,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None, seed_noise: str) -> int:
+def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None, seed_noise: str | None) -> int:
     """``--report``: the page of ``report.study_report`` to ``out`` (``-``: the
     terminal), written whole or not at all; a ``--dir`` or given ``--paper``
-    that is not there is refused before anything is computed."""
+    that is not there is refused before anything is computed; ``seed_noise``
+    the claims' seed-noise rule (None: the default of ``report.claims``)."""
     from riskpred.report.bootstrap import BootstrapConfig
+    from riskpred.report.claims import SeedNoise
     from riskpred.report.paper_reference import default_paper_path, paper_tables
     from riskpred.report.study_report import study_report
 
@@ -116,7 +119,7 @@ def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | No
     paper_file = Path(paper_path) if paper_path is not None else default_paper_path()
     paper = paper_tables(paper_file) if paper_file.is_file() else None
     text = study_report(study_dir, paths.portable(study_dir), bootstrap=BootstrapConfig(n_resamples=resamples),
-                        paper=paper, noise=seed_noise)
+                        paper=paper, noise=seed_noise or SeedNoise.POOLED)
     if out == "-":
         print(text, end="")
     else:
