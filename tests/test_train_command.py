@@ -325,3 +325,24 @@ def test_interim_check_of_a_run_reads_its_command_and_pairs_its_errors_with_cons
     assert "no epoch_*.pt under checkpoints/" in capsys.readouterr().err
     assert cli.main(["interim", str(out), "--batch-stride", "0"]) == 2
     assert "(--batch-stride): expected >= 1, got 0" in capsys.readouterr().err
+
+
+def test_interim_evaluates_any_kept_epoch_and_refuses_one_not_kept(dataroot, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--scheme", "baseline",
+                     "--epochs", "2", "--kde-samples", "10", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert cli.main(["interim", str(out), "--epochs", "all"]) == 0
+    printed = capsys.readouterr().out
+    assert "epoch 1 of 2 (epoch_0001.pt)" in printed and "epoch 2 of 2 (epoch_0002.pt)" in printed
+    assert cli.main(["interim", str(out), "--epochs", "1"]) == 0
+    one = capsys.readouterr().out
+    assert "epoch 1 of 2" in one and "epoch 2 of 2" not in one
+    assert one.strip() == printed.split(f"{out}: epoch 2")[0].strip()  # the same numbers as within 'all'
+    for epochs, message in ((["3"], "no epoch_0003.pt under checkpoints/; expected one of the epochs it keeps: 1, 2"),
+                            (["two"], "--epochs: expected epoch numbers or 'all', got two"),
+                            (["0"], "--epochs: expected epochs >= 1, got 0")):
+        assert cli.main(["interim", str(out), "--epochs", *epochs]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0]

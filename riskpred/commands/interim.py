@@ -11,8 +11,9 @@ from riskpred.numerics import pin_portable_numerics
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "interim", help="a run's newest epoch against constant velocity, on every k-th test batch",
-        description="Evaluate the newest epoch file of a riskpred train run (finished or still training) on "
+        "interim", help="a run's newest epoch (or others) against constant velocity, on every k-th test batch",
+        description="Evaluate the newest epoch file of a riskpred train run (finished or still training), or "
+                    "the epochs named by --epochs, on "
                     "test batches 0, k, 2k, ... of each node type, with the evaluation settings of the command "
                     "that trained it, and print per node type the mean most-likely and constant-velocity FDE at "
                     "a horizon, their mean paired difference with its 95 %% bootstrap interval, and whether the "
@@ -20,6 +21,9 @@ def register(subparsers) -> None:
     parser.add_argument("run", help="run folder of riskpred train (its --out)")
     parser.add_argument("--batch-stride", type=int, default=10, help="evaluate every k-th test batch (default 10)")
     parser.add_argument("--horizon", type=float, default=3.0, help="horizon in seconds (default 3)")
+    parser.add_argument("--epochs", nargs="+", default=None, metavar="N",
+                        help="evaluate these epoch files of the run, or 'all' it keeps, one after the other "
+                             "(default: the newest)")
     parser.add_argument("--portable-numerics", action="store_true",
                         help="cap torch, MKL and oneDNN at AVX2 (riskpred/numerics.py), as riskpred train "
                              "--portable-numerics evaluates: the batches' most-likely errors are then the ones "
@@ -45,19 +49,38 @@ def run(args: argparse.Namespace) -> int:
 
     from riskpred.commands.train import experiment_config
     from riskpred.experiments.data import load_experiment_data
-    from riskpred.experiments.interim import interim_check, newest_epoch
+    from riskpred.experiments.interim import epoch_file, interim_check
 
     check_device(args.device)
     apply_threads(args.threads)
-    newest = newest_epoch(args.run)
-    trained = recorded_train_arguments(newest.command)
+    files = [epoch_file(args.run, epoch) for epoch in chosen_epochs(args.run, args.epochs)]
+    trained = recorded_train_arguments(files[-1].command)
     cfg = dataclasses.replace(experiment_config(trained), device=args.device)
     data = load_experiment_data(trained.dataroot, trained.version, train_split=trained.train_split,
                                 test_split=trained.test_split)
-    rows = interim_check(args.run, newest.epoch, cfg, data, args.batch_stride, args.horizon, progress=True)
-    print(f"{args.run}: epoch {newest.epoch} of {cfg.epochs} ({newest.path.name}), trained by: {newest.command}")
     batches = "every test batch" if args.batch_stride == 1 else f"test batches 0, {args.batch_stride}, ..."
-    print(f"{batches}, most-likely ({cfg.most_likely_mode}) against constant velocity, "
-          f"FDE @{args.horizon:g} s (m):")
-    print(rows.drop(columns=["scheme", "seed"]).to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    for file in files:
+        rows = interim_check(args.run, file.epoch, cfg, data, args.batch_stride, args.horizon, progress=True)
+        print(f"{args.run}: epoch {file.epoch} of {cfg.epochs} ({file.path.name}), trained by: {file.command}")
+        print(f"{batches}, most-likely ({cfg.most_likely_mode}) against constant velocity, "
+              f"FDE @{args.horizon:g} s (m):")
+        print(rows.drop(columns=["scheme", "seed"]).to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     return 0
+
+
+def chosen_epochs(run: str, epochs: list[str] | None) -> list[int | None]:
+    """``--epochs`` as epoch numbers: ``[None]`` (the newest) without it, every
+    kept epoch for ``all``; a ValueError names a value that is neither."""
+    from riskpred.experiments.interim import kept_epochs
+
+    if epochs is None:
+        return [None]
+    if epochs == ["all"]:
+        return kept_epochs(run) or [None]  # none kept: epoch_file says so
+    try:
+        chosen = [int(e) for e in epochs]
+    except ValueError:
+        raise ValueError(f"--epochs: expected epoch numbers or 'all', got {' '.join(epochs)}") from None
+    if min(chosen) < 1:
+        raise ValueError(f"--epochs: expected epochs >= 1, got {min(chosen)}")
+    return chosen

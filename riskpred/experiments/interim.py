@@ -4,7 +4,8 @@ constant velocity, before the run is finished.
 A run of the study trains for hours, and the first question of its result,
 does the model beat constant velocity (``report.constant_velocity``), need not
 wait for the last epoch and the 2000-sample evaluation. ``interim_check``
-runs the newest epoch file on test batches 0, k, 2k, ... of each node type
+runs an epoch file (the newest, or any the folder keeps: how the model moves
+from epoch to epoch) on test batches 0, k, 2k, ... of each node type
 (``evaluate``'s ``batch_stride``: the same batches, and so the same most-likely
 errors, as the full evaluation's) and pairs its most-likely FDE with constant
 velocity's. The evaluation settings are the run's own: ``riskpred interim``
@@ -28,26 +29,42 @@ from riskpred.training.checkpoints import checkpoint_segments, epoch_files, epoc
 
 
 @dataclass(frozen=True)
-class NewestEpoch:
-    """The newest epoch file of a run and the command line that trained it."""
+class EpochFile:
+    """One epoch file of a run and the command line that trained it."""
 
     path: Path
     epoch: int  # epochs trained
     command: str
 
 
-def newest_epoch(run_dir: str | Path) -> NewestEpoch:
-    """The newest epoch file of a ``riskpred train`` run folder (finished or not)."""
+def epoch_file(run_dir: str | Path, epoch: int | None = None) -> EpochFile:
+    """Epoch file ``epoch`` of a ``riskpred train`` run folder (finished or
+    not), or its newest with ``epoch`` None; a FileNotFoundError names the
+    epochs the folder keeps when it has no such file."""
     run_dir = Path(run_dir)
     found = epoch_files(epoch_folder(run_dir / "checkpoints"))
     if not found:
         raise FileNotFoundError(f"{run_dir}: no epoch_*.pt under checkpoints/; expected a riskpred train run "
                                 "that has finished an epoch")
-    state = load_checkpoint(found[-1], map_location="cpu")
+    if epoch is None:
+        path = found[-1]
+    else:
+        named = [f for f in found if f.name == f"epoch_{epoch:04d}.pt"]
+        if not named:
+            raise FileNotFoundError(f"{run_dir}: no epoch_{epoch:04d}.pt under checkpoints/; expected one of the "
+                                    f"epochs it keeps: {', '.join(str(e) for e in kept_epochs(run_dir))}")
+        path = named[0]
+    state = load_checkpoint(path, map_location="cpu")
     command = checkpoint_segments(state)[-1].get("command")
     if not command:
-        raise ValueError(f"{found[-1]}: records no training command; expected an epoch file of riskpred train")
-    return NewestEpoch(found[-1], int(state["epoch"]), command)
+        raise ValueError(f"{path}: records no training command; expected an epoch file of riskpred train")
+    return EpochFile(path, int(state["epoch"]), command)
+
+
+def kept_epochs(run_dir: str | Path) -> list[int]:
+    """The epochs whose files a run folder keeps, oldest first (a committed
+    study run keeps only its newest; a training folder may keep each)."""
+    return [int(f.stem.split("_")[1]) for f in epoch_files(epoch_folder(Path(run_dir) / "checkpoints"))]
 
 
 def interim_check(run_dir: str | Path, epoch: int, cfg: ExperimentConfig, data: ExperimentData,
