@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from riskpred import paths
@@ -81,3 +82,32 @@ def test_pedestrian_models_on_the_same_weights_and_numerics_are_the_same_model(t
     compared = compare_pedestrians(*twins)
     assert compared["examples"] > 0 and compared["identical"], f"{_id(twins[0])} vs {_id(twins[1])}: {compared}"
     assert compared["max_abs_difference"] == 0.0
+
+
+INTERIM_FILE = "interim_epochs.csv"
+WITH_EPOCHS = [run for run in EVALUATED if (run / INTERIM_FILE).is_file()]
+
+
+@pytest.mark.parametrize("run", WITH_EPOCHS, ids=[_id(r) for r in WITH_EPOCHS])
+def test_committed_epoch_record_ends_with_what_the_committed_checkpoint_gives(run, tmp_path, one_thread):
+    """``interim_epochs.csv`` (``riskpred interim --epochs all --out``, run where
+    the run trained and kept each epoch file) holds one row per epoch and node
+    type; its newest epoch's rows are what ``riskpred interim`` gives again on
+    the committed checkpoint, most-likely and constant-velocity FDE within
+    1e-5 m."""
+    from riskpred import cli
+
+    record = pd.read_csv(run / INTERIM_FILE)
+    trained = len(json.loads((run / "checkpoints" / "train_log.json").read_text())["epoch_losses"])
+    assert record["epoch"].is_monotonic_increasing and record["epoch"].max() == trained
+    assert not record.duplicated(["epoch", "node_type"]).any()
+    (stride,), (horizon,) = record["batch_stride"].unique(), record["horizon_s"].unique()
+    again = tmp_path / "again.csv"
+    assert cli.main(["interim", str(run), "--batch-stride", str(stride), "--horizon", str(horizon),
+                     "--out", str(again)]) == 0
+    newest = record[record["epoch"] == trained].sort_values("node_type").reset_index(drop=True)
+    rerun = pd.read_csv(again).sort_values("node_type").reset_index(drop=True)
+    assert newest["node_type"].tolist() == rerun["node_type"].tolist()
+    assert newest["examples"].tolist() == rerun["examples"].tolist()
+    for column in ("fde_ml", "fde_cv"):
+        np.testing.assert_allclose(rerun[column], newest[column], rtol=0, atol=1e-5, err_msg=f"{_id(run)}: {column}")

@@ -340,6 +340,17 @@ def test_interim_evaluates_any_kept_epoch_and_refuses_one_not_kept(dataroot, tmp
     one = capsys.readouterr().out
     assert "epoch 1 of 2" in one and "epoch 2 of 2" not in one
     assert one.strip() == printed.split(f"{out}: epoch 2")[0].strip()  # the same numbers as within 'all'
+    table = tmp_path / "epochs.csv"
+    assert cli.main(["interim", str(out), "--epochs", "all", "--out", str(table)]) == 0
+    rows, block = pd.read_csv(table), capsys.readouterr().out
+    index = rows[["epoch", "batch_stride", "horizon_s"]].drop_duplicates().values.tolist()
+    assert index == [[1, 10, 3.0], [2, 10, 3.0]]
+    for row in rows.itertuples():  # the numbers printed for that epoch
+        section = block.split(f"{out}: epoch {row.epoch} of 2")[1].split(f"{out}: epoch")[0]
+        line = next(line for line in section.splitlines() if line.split()[:1] == [row.node_type])
+        assert line.split()[1:3] == [str(row.examples), f"{row.fde_ml:.3f}"]
+    assert cli.main(["interim", str(out), "--out", str(tmp_path)]) == 2
+    assert "--out: " in capsys.readouterr().err
     for epochs, message in ((["3"], "no epoch_0003.pt under checkpoints/; expected one of the epochs it keeps: 1, 2"),
                             (["two"], "--epochs: expected epoch numbers or 'all', got two"),
                             (["0"], "--epochs: expected epochs >= 1, got 0")):

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 import shlex
+from pathlib import Path
 
 from riskpred.commands import add_device_arguments, apply_threads, check_device
 from riskpred.numerics import pin_portable_numerics
+
+# the columns --out puts before the printed ones
+INDEX = ("epoch", "batch_stride", "horizon_s")
 
 
 def register(subparsers) -> None:
@@ -24,6 +28,9 @@ def register(subparsers) -> None:
     parser.add_argument("--epochs", nargs="+", default=None, metavar="N",
                         help="evaluate these epoch files of the run, or 'all' it keeps, one after the other "
                              "(default: the newest)")
+    parser.add_argument("--out", default=None, metavar="CSV",
+                        help="also write the rows of every evaluated epoch to CSV (columns: epoch, batch_stride, "
+                             "horizon_s and those printed), whole once every epoch is evaluated")
     parser.add_argument("--portable-numerics", action="store_true",
                         help="cap torch, MKL and oneDNN at AVX2 (riskpred/numerics.py), as riskpred train "
                              "--portable-numerics evaluates: the batches' most-likely errors are then the ones "
@@ -53,18 +60,31 @@ def run(args: argparse.Namespace) -> int:
 
     check_device(args.device)
     apply_threads(args.threads)
+    if args.out is not None and Path(args.out).is_dir():
+        raise ValueError(f"--out: {args.out} is a folder; expected the path of a CSV file")
     files = [epoch_file(args.run, epoch) for epoch in chosen_epochs(args.run, args.epochs)]
     trained = recorded_train_arguments(files[-1].command)
     cfg = dataclasses.replace(experiment_config(trained), device=args.device)
     data = load_experiment_data(trained.dataroot, trained.version, train_split=trained.train_split,
                                 test_split=trained.test_split)
     batches = "every test batch" if args.batch_stride == 1 else f"test batches 0, {args.batch_stride}, ..."
+    tables = []
     for file in files:
         rows = interim_check(args.run, file.epoch, cfg, data, args.batch_stride, args.horizon, progress=True)
+        tables.append(rows.assign(epoch=file.epoch, batch_stride=args.batch_stride, horizon_s=args.horizon))
         print(f"{args.run}: epoch {file.epoch} of {cfg.epochs} ({file.path.name}), trained by: {file.command}")
         print(f"{batches}, most-likely ({cfg.most_likely_mode}) against constant velocity, "
               f"FDE @{args.horizon:g} s (m):")
         print(rows.drop(columns=["scheme", "seed"]).to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if args.out is not None:
+        import pandas as pd
+
+        from riskpred import paths
+
+        table = pd.concat(tables, ignore_index=True)
+        table = table[["epoch", "batch_stride", "horizon_s", *[c for c in table.columns if c not in INDEX]]]
+        paths.atomic_write_text(args.out, table.to_csv(index=False))
+        print(f"riskpred interim: the rows are in {args.out}")
     return 0
 
 
