@@ -27,7 +27,7 @@ from riskpred.experiments.study import summary_metrics
 from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
 from riskpred.report.results import RESULT_FILE, read_results
-from riskpred.report.study import run_folder, study_status
+from riskpred.report.study import EPOCH_RECORD, run_folder, study_epoch_records, study_status
 
 STUDY = paths.resolve("results/city_study")
 EVALUATED = [run_folder(STUDY, row.scheme, row.seed) for row in study_status(STUDY).itertuples() if row.evaluated]
@@ -84,8 +84,7 @@ def test_pedestrian_models_on_the_same_weights_and_numerics_are_the_same_model(t
     assert compared["max_abs_difference"] == 0.0
 
 
-INTERIM_FILE = "interim_epochs.csv"
-WITH_EPOCHS = [run for run in EVALUATED if (run / INTERIM_FILE).is_file()]
+WITH_EPOCHS = [run for run in EVALUATED if (run / EPOCH_RECORD).is_file()]
 
 
 @pytest.mark.parametrize("run", WITH_EPOCHS, ids=[_id(r) for r in WITH_EPOCHS])
@@ -97,7 +96,7 @@ def test_committed_epoch_record_ends_with_what_the_committed_checkpoint_gives(ru
     1e-5 m."""
     from riskpred import cli
 
-    record = pd.read_csv(run / INTERIM_FILE)
+    record = pd.read_csv(run / EPOCH_RECORD)
     trained = len(json.loads((run / "checkpoints" / "train_log.json").read_text())["epoch_losses"])
     assert record["epoch"].is_monotonic_increasing and record["epoch"].max() == trained
     assert not record.duplicated(["epoch", "node_type"]).any()
@@ -111,3 +110,12 @@ def test_committed_epoch_record_ends_with_what_the_committed_checkpoint_gives(ru
     assert newest["examples"].tolist() == rerun["examples"].tolist()
     for column in ("fde_ml", "fde_cv"):
         np.testing.assert_allclose(rerun[column], newest[column], rtol=0, atol=1e-5, err_msg=f"{_id(run)}: {column}")
+
+
+def test_the_epoch_records_read_together_are_the_committed_files():
+    records = study_epoch_records(STUDY, study_status(STUDY))
+    assert len(records) == sum(len(pd.read_csv(run / EPOCH_RECORD)) for run in WITH_EPOCHS)
+    if WITH_EPOCHS:
+        assert set(zip(records["scheme"], records["seed"])) == {
+            (row.scheme, row.seed) for row in study_status(STUDY).itertuples()
+            if run_folder(STUDY, row.scheme, row.seed) in WITH_EPOCHS}

@@ -179,3 +179,27 @@ def test_the_study_heatmaps_are_its_runs_one_set(tmp_path):
     save_heatmaps(other, run_folder(tmp_path, "location_risk", 0) / "heatmaps.npz")
     with pytest.raises(ValueError, match="location_risk/seed0/heatmaps.npz: other heatmaps than .*baseline"):
         study_heatmaps(tmp_path, study_status(tmp_path))
+
+
+def test_epoch_records_of_evaluated_runs_are_drawn_with_constant_velocity(tmp_path):
+    from riskpred.report.figures import plot_epoch_records
+    from riskpred.report.study import EPOCH_RECORD, study_epoch_records
+
+    assert study_epoch_records(tmp_path, study_status(tmp_path)).empty
+    assert plot_epoch_records(pd.DataFrame()).axes[0].texts  # the note, no panels
+    for scheme, seed in (("baseline", 2), ("location_risk", 0)):
+        _run(tmp_path, scheme, seed, 12)
+        folder = run_folder(tmp_path, scheme, seed)
+        (folder / "metrics.json").write_text("{}")
+        (folder / "per_example.csv.gz").write_bytes(b"")  # evaluated, as study_status sees it
+        pd.DataFrame({"epoch": [11, 12], "batch_stride": 4, "horizon_s": 3.0, "scheme": scheme, "seed": seed,
+                      "node_type": "VEHICLE", "examples": 8, "fde_ml": [3.0 + seed, 2.5 + seed],
+                      "fde_cv": 3.7}).to_csv(folder / EPOCH_RECORD, index=False)
+    _run(tmp_path, "non_stationary", 0, 3)  # in training: its record, if any, waits for its evaluation
+    records = study_epoch_records(tmp_path, study_status(tmp_path))
+    assert records[["scheme", "seed"]].drop_duplicates().values.tolist() == [["baseline", 2], ["location_risk", 0]]
+    (ax,) = plot_epoch_records(records).axes
+    lines = [line for line in ax.get_lines() if line.get_label().startswith(("baseline", "location_risk"))]
+    assert [line.get_label() for line in lines] == ["baseline, seed 2", "location_risk, seed 0"]
+    assert lines[0].get_ydata().tolist() == [5.0, 4.5] and ax.get_ylabel() == "most-likely FDE @3 s (m)"
+    assert len(ax.get_lines()) == 4  # and each run's constant velocity

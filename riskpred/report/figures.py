@@ -242,6 +242,35 @@ def plot_training_losses(losses: pd.DataFrame) -> Figure:
     return fig
 
 
+def plot_epoch_records(records: pd.DataFrame) -> Figure:
+    """Most-likely FDE of each run after each kept epoch, on the batches its
+    record covers (``report.study.study_epoch_records``): one panel per node
+    type, one line per run (colour = scheme, line style = seed), and each
+    run's constant-velocity FDE on the same examples dashed in grey; a single
+    note when no run has a record."""
+    node_types = sorted(records["node_type"].unique()) if len(records) else []
+    fig = Figure(figsize=(6.0 * max(1, len(node_types)), 4.0), layout="constrained")
+    if not node_types:
+        ax = fig.add_subplot()
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no run of the study has an epoch record", ha="center", va="center")
+        return fig
+    colours = {scheme: f"C{i}" for i, scheme in enumerate(dict.fromkeys(records["scheme"]))}
+    styles = ("-", "--", ":", "-.")
+    for ax, node_type in zip(np.atleast_1d(fig.subplots(1, len(node_types))), node_types):
+        of_type = records[records["node_type"] == node_type]
+        for (scheme, seed), run in of_type.groupby(["scheme", "seed"], sort=False):
+            ax.plot(run["epoch"], run["fde_ml"], marker="o", markersize=3, color=colours[scheme],
+                    linestyle=styles[int(seed) % len(styles)], label=f"{scheme}, seed {seed}")
+            ax.plot(run["epoch"], run["fde_cv"], color="0.6", linestyle="--", linewidth=0.8)
+        horizon = of_type["horizon_s"].iloc[0]
+        ax.set(title=f"{node_type.title()} (grey dashed: constant velocity)", xlabel="epoch",
+               ylabel=f"most-likely FDE @{horizon:g} s (m)")
+        ax.xaxis.get_major_locator().set_params(integer=True)
+        ax.legend(fontsize=7)
+    return fig
+
+
 def plot_paper_heatmaps(heatmaps: Mapping[str, RiskHeatmap] | None = None) -> Figure:
     """The paper's four released nuScenes heatmaps (default: ``riskpred.risk.paper_heatmaps()``), or any set.
 

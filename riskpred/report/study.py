@@ -192,6 +192,20 @@ def evaluated_results(study_dir: str | Path, status: pd.DataFrame) -> pd.DataFra
     return pd.concat(tables, ignore_index=True)
 
 
+EPOCH_RECORD = "interim_epochs.csv"  # riskpred interim --epochs all --out, where a run kept its epoch files
+
+
+def study_epoch_records(study_dir: str | Path, status: pd.DataFrame) -> pd.DataFrame:
+    """The epoch records (``EPOCH_RECORD``) of every evaluated run that has
+    one, concatenated in the study's order: per kept epoch and node type the
+    most-likely and constant-velocity FDE on the batches the record covers
+    (an empty frame while no run has one)."""
+    tables = [pd.read_csv(folder / EPOCH_RECORD) for folder in
+              (run_folder(study_dir, row.scheme, row.seed) for row in status[status["evaluated"]].itertuples())
+              if (folder / EPOCH_RECORD).is_file()]
+    return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
+
+
 def evaluated_models(study_dir: str | Path, status: pd.DataFrame) -> dict:
     """The final checkpoint of every evaluated run of the study, as
     ``{(scheme, seed): Trajectron}`` on the CPU (empty while none is)."""
