@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         from riskpred import paths
 
         table = pd.concat(tables, ignore_index=True)
-        table = table[["epoch", "batch_stride", "horizon_s", *[c for c in table.columns if c not in INDEX]]]
+        table = table[[*INDEX, *[c for c in table.columns if c not in INDEX]]]
         paths.atomic_write_text(args.out, table.to_csv(index=False))
         print(f"riskpred interim: the rows are in {args.out}")
     return 0
