@@ -56,13 +56,13 @@ def run(args: argparse.Namespace) -> int:
 
     from riskpred.commands.train import experiment_config
     from riskpred.experiments.data import load_experiment_data
-    from riskpred.experiments.interim import epoch_file, interim_check
+    from riskpred.experiments.interim import interim_check, run_epoch
 
     check_device(args.device)
     apply_threads(args.threads)
     if args.out is not None and Path(args.out).is_dir():
         raise ValueError(f"--out: {args.out} is a folder; expected the path of a CSV file")
-    files = [epoch_file(args.run, epoch) for epoch in chosen_epochs(args.run, args.epochs)]
+    files = [run_epoch(args.run, epoch) for epoch in chosen_epochs(args.run, args.epochs)]
     trained = recorded_train_arguments(files[-1].command)
     cfg = dataclasses.replace(experiment_config(trained), device=args.device)
     data = load_experiment_data(trained.dataroot, trained.version, train_split=trained.train_split,
@@ -96,7 +96,7 @@ def chosen_epochs(run: str, epochs: list[str] | None) -> list[int | None]:
     if epochs is None:
         return [None]
     if epochs == ["all"]:
-        return kept_epochs(run) or [None]  # none kept: epoch_file says so
+        return kept_epochs(run) or [None]  # none kept: run_epoch says so
     try:
         chosen = [int(e) for e in epochs]
     except ValueError:

@@ -25,7 +25,15 @@ from riskpred.experiments.data import ExperimentData
 from riskpred.experiments.study import evaluate
 from riskpred.report.constant_velocity import versus_constant_velocity
 from riskpred.risk import load_heatmaps
-from riskpred.training.checkpoints import checkpoint_segments, epoch_files, epoch_folder, load_checkpoint, load_model
+from riskpred.training.checkpoints import (
+    checkpoint_segments,
+    epoch_file,
+    epoch_files,
+    epoch_folder,
+    epoch_number,
+    load_checkpoint,
+    load_model,
+)
 
 
 @dataclass(frozen=True)
@@ -37,23 +45,20 @@ class EpochFile:
     command: str
 
 
-def epoch_file(run_dir: str | Path, epoch: int | None = None) -> EpochFile:
+def run_epoch(run_dir: str | Path, epoch: int | None = None) -> EpochFile:
     """Epoch file ``epoch`` of a ``riskpred train`` run folder (finished or
     not), or its newest with ``epoch`` None; a FileNotFoundError names the
     epochs the folder keeps when it has no such file."""
     run_dir = Path(run_dir)
-    found = epoch_files(epoch_folder(run_dir / "checkpoints"))
+    folder = epoch_folder(run_dir / "checkpoints")
+    found = epoch_files(folder)
     if not found:
         raise FileNotFoundError(f"{run_dir}: no epoch_*.pt under checkpoints/; expected a riskpred train run "
                                 "that has finished an epoch")
-    if epoch is None:
-        path = found[-1]
-    else:
-        named = [f for f in found if f.name == f"epoch_{epoch:04d}.pt"]
-        if not named:
-            raise FileNotFoundError(f"{run_dir}: no epoch_{epoch:04d}.pt under checkpoints/; expected one of the "
-                                    f"epochs it keeps: {', '.join(str(e) for e in kept_epochs(run_dir))}")
-        path = named[0]
+    path = found[-1] if epoch is None else epoch_file(folder, epoch)
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: no {path.name} under checkpoints/; expected one of the epochs it "
+                                f"keeps: {', '.join(str(epoch_number(f)) for f in found)}")
     state = load_checkpoint(path, map_location="cpu")
     command = checkpoint_segments(state)[-1].get("command")
     if not command:
@@ -64,7 +69,7 @@ def epoch_file(run_dir: str | Path, epoch: int | None = None) -> EpochFile:
 def kept_epochs(run_dir: str | Path) -> list[int]:
     """The epochs whose files a run folder keeps, oldest first (a committed
     study run keeps only its newest; a training folder may keep each)."""
-    return [int(f.stem.split("_")[1]) for f in epoch_files(epoch_folder(Path(run_dir) / "checkpoints"))]
+    return [epoch_number(f) for f in epoch_files(epoch_folder(Path(run_dir) / "checkpoints"))]
 
 
 def interim_check(run_dir: str | Path, epoch: int, cfg: ExperimentConfig, data: ExperimentData,

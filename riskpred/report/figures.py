@@ -222,24 +222,8 @@ def plot_training_losses(losses: pd.DataFrame) -> Figure:
     batch losses (``report.study.study_losses``). Each scheme weights its own
     objective, so compare a scheme's seeds, not the schemes' levels; a single
     note when no run has finished an epoch."""
-    node_types = sorted(losses["node_type"].unique()) if len(losses) else []
-    fig = Figure(figsize=(6.0 * max(1, len(node_types)), 4.0), layout="constrained")
-    if not node_types:
-        ax = fig.add_subplot()
-        ax.axis("off")
-        ax.text(0.5, 0.5, "no run of the study has finished an epoch", ha="center", va="center")
-        return fig
-    colours = {scheme: f"C{i}" for i, scheme in enumerate(dict.fromkeys(losses["scheme"]))}
-    styles = ("-", "--", ":", "-.")
-    for ax, node_type in zip(np.atleast_1d(fig.subplots(1, len(node_types))), node_types):
-        of_type = losses[losses["node_type"] == node_type]
-        for (scheme, seed), run in of_type.groupby(["scheme", "seed"], sort=False):
-            ax.plot(run["epoch"], run["loss"], marker="o", markersize=3, color=colours[scheme],
-                    linestyle=styles[int(seed) % len(styles)], label=f"{scheme}, seed {seed}")
-        ax.set(title=node_type.title(), xlabel="epoch", ylabel="mean batch loss (the scheme's objective)")
-        ax.xaxis.get_major_locator().set_params(integer=True)
-        ax.legend(fontsize=7)
-    return fig
+    return _runs_by_epoch(losses, "loss", "mean batch loss (the scheme's objective)",
+                          "no run of the study has finished an epoch")
 
 
 def plot_epoch_records(records: pd.DataFrame) -> Figure:
@@ -248,24 +232,34 @@ def plot_epoch_records(records: pd.DataFrame) -> Figure:
     type, one line per run (colour = scheme, line style = seed), and each
     run's constant-velocity FDE on the same examples dashed in grey; a single
     note when no run has a record."""
-    node_types = sorted(records["node_type"].unique()) if len(records) else []
+    horizon = f"@{records['horizon_s'].iloc[0]:g} s " if len(records) else ""
+    return _runs_by_epoch(records, "fde_ml", f"most-likely FDE {horizon}(m)", "no run of the study has an epoch record",
+                          reference="fde_cv", title_note=" (grey dashed: constant velocity)")
+
+
+def _runs_by_epoch(frame: pd.DataFrame, column: str, ylabel: str, empty_note: str, reference: str | None = None,
+                   title_note: str = "") -> Figure:
+    """One panel per node type of ``frame`` (columns scheme, seed, epoch,
+    node_type, ``column``), one line per run through ``column`` by epoch
+    (colour = scheme, line style = seed), and with ``reference`` that column
+    of each run dashed in grey; ``empty_note`` alone when ``frame`` has no rows."""
+    node_types = sorted(frame["node_type"].unique()) if len(frame) else []
     fig = Figure(figsize=(6.0 * max(1, len(node_types)), 4.0), layout="constrained")
     if not node_types:
         ax = fig.add_subplot()
         ax.axis("off")
-        ax.text(0.5, 0.5, "no run of the study has an epoch record", ha="center", va="center")
+        ax.text(0.5, 0.5, empty_note, ha="center", va="center")
         return fig
-    colours = {scheme: f"C{i}" for i, scheme in enumerate(dict.fromkeys(records["scheme"]))}
+    colours = {scheme: f"C{i}" for i, scheme in enumerate(dict.fromkeys(frame["scheme"]))}
     styles = ("-", "--", ":", "-.")
     for ax, node_type in zip(np.atleast_1d(fig.subplots(1, len(node_types))), node_types):
-        of_type = records[records["node_type"] == node_type]
+        of_type = frame[frame["node_type"] == node_type]
         for (scheme, seed), run in of_type.groupby(["scheme", "seed"], sort=False):
-            ax.plot(run["epoch"], run["fde_ml"], marker="o", markersize=3, color=colours[scheme],
+            ax.plot(run["epoch"], run[column], marker="o", markersize=3, color=colours[scheme],
                     linestyle=styles[int(seed) % len(styles)], label=f"{scheme}, seed {seed}")
-            ax.plot(run["epoch"], run["fde_cv"], color="0.6", linestyle="--", linewidth=0.8)
-        horizon = of_type["horizon_s"].iloc[0]
-        ax.set(title=f"{node_type.title()} (grey dashed: constant velocity)", xlabel="epoch",
-               ylabel=f"most-likely FDE @{horizon:g} s (m)")
+            if reference is not None:
+                ax.plot(run["epoch"], run[reference], color="0.6", linestyle="--", linewidth=0.8)
+        ax.set(title=node_type.title() + title_note, xlabel="epoch", ylabel=ylabel)
         ax.xaxis.get_major_locator().set_params(integer=True)
         ax.legend(fontsize=7)
     return fig

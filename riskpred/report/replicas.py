@@ -13,20 +13,19 @@ predictions are, and whether both runs trained portably.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from riskpred.report.results import RESULT_FILE, read_results
-from riskpred.report.study import run_folder
+from riskpred.report.slices import EXAMPLE_KEYS
+from riskpred.report.study import run_folder, train_log
 from riskpred.risk.weights import WeightScheme
 
 # scheme pairs whose pedestrian examples carry the same weights
 SAME_PEDESTRIAN_WEIGHTS = ((WeightScheme.BASELINE.value, WeightScheme.NON_STATIONARY.value),
                            (WeightScheme.LOCATION_RISK.value, WeightScheme.LOCATION_RISK_NON_STATIONARY.value))
-EXAMPLE_KEY = ("scene", "t", "agent", "horizon_s")
 COMPARED = ("ade_ml", "fde_ml", "ade_best", "fde_best", "kde_nll")
 REPLICA_COLUMNS = ("seed", "scheme", "twin", "portable", "twin_portable", "examples", "identical",
                    "fde_ml", "twin_fde_ml", "mean_abs_difference", "max_abs_difference")
@@ -34,16 +33,15 @@ REPLICA_COLUMNS = ("seed", "scheme", "twin", "portable", "twin_portable", "examp
 
 def trained_portably(folder: str | Path) -> bool:
     """Whether every training segment of the run in ``folder`` ran with
-    ``--portable-numerics`` (its ``checkpoints/train_log.json``)."""
-    log = json.loads((Path(folder) / "checkpoints" / "train_log.json").read_text())
-    return all("--portable-numerics" in segment["command"].split() for segment in log["segments"])
+    ``--portable-numerics`` (``report.study.train_log``)."""
+    return all("--portable-numerics" in segment["command"].split() for segment in train_log(Path(folder))["segments"])
 
 
 def pedestrian_rows(folder: str | Path) -> pd.DataFrame:
-    """The pedestrian rows of an evaluated run's result table, in ``EXAMPLE_KEY`` order."""
+    """The pedestrian rows of an evaluated run's result table, in ``EXAMPLE_KEYS`` order."""
     table = read_results(Path(folder) / RESULT_FILE)
     table = table[table["node_type"] == "PEDESTRIAN"]
-    return table.sort_values(list(EXAMPLE_KEY), kind="stable").reset_index(drop=True)
+    return table.sort_values(list(EXAMPLE_KEYS), kind="stable").reset_index(drop=True)
 
 
 def pedestrian_replicas(study_dir: str | Path, status: pd.DataFrame, horizon_s: float = 3.0) -> pd.DataFrame:
@@ -67,7 +65,7 @@ def compare_pedestrians(run: str | Path, twin: str | Path, horizon_s: float = 3.
     difference of that FDE between the two, example by example (m). A
     ValueError names a twin whose pedestrian examples are not the run's."""
     a, b = pedestrian_rows(run), pedestrian_rows(twin)
-    key = list(EXAMPLE_KEY)
+    key = list(EXAMPLE_KEYS)
     if not a[key].equals(b[key]):
         raise ValueError(f"{Path(twin) / RESULT_FILE}: other pedestrian examples than {Path(run) / RESULT_FILE}; "
                          "expected the same test split")

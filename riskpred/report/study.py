@@ -54,7 +54,7 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
         for seed in seeds:
             folder = run_folder(study_dir, scheme, seed)
             config_path = folder / "checkpoints" / "config.json"
-            log = _train_log(folder)
+            log = train_log(folder)
             planned = _read(config_path)["train"]["epochs"] if config_path.is_file() else np.nan
             segments = log.get("segments", [])
             timed = [s for s in segments if "train_seconds" in s]
@@ -84,14 +84,14 @@ def study_losses(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     rows = []
     for scheme in schemes:
         for seed in seeds:
-            log = _train_log(run_folder(study_dir, scheme, seed))
+            log = train_log(run_folder(study_dir, scheme, seed))
             for epoch, losses in enumerate(log.get("epoch_losses", []), start=1):
                 rows.extend({"scheme": scheme, "seed": seed, "epoch": epoch, "node_type": node_type,
                              "loss": float(loss)} for node_type, loss in losses.items())
     return pd.DataFrame(rows, columns=["scheme", "seed", "epoch", "node_type", "loss"])
 
 
-def _train_log(folder: Path) -> dict:
+def train_log(folder: Path) -> dict:
     """A run's ``checkpoints/train_log.json`` (no epochs, no segments before it started)."""
     path = folder / "checkpoints" / "train_log.json"
     return _read(path) if path.is_file() else {"epoch_losses": [], "segments": []}

@@ -38,7 +38,7 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     finding; ``noise`` is the seed-noise rule of the findings
     (``claims.SeedNoise``). Before any run is evaluated the page says so after the runs'
     states."""
-    slices, bootstrap = slices or SliceConfig(), bootstrap or BootstrapConfig()
+    slices, bootstrap, noise = slices or SliceConfig(), bootstrap or BootstrapConfig(), SeedNoise.parse(noise)
     status = study_status(study_dir)
     parts = ["# The study so far", "", study_progress(status, label), "", "## Runs", "",
              "Wall-clock hours of the recorded epochs (`train_hours`, over `timed_epochs`) and of the "
@@ -55,7 +55,7 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     parts += ["## Tables I-IV on the evaluated runs", ""]
     parts += tables_markdown(tables)
     parts += ["## The paper's findings", ""] + _claims_part(
-        check_claims(tables, paper=paper, noise=noise), results, SeedNoise.parse(noise))
+        check_claims(tables, paper=paper, noise=noise), results, noise)
     return "\n".join(parts)
 
 

@@ -68,6 +68,11 @@ def epoch_file(folder: Path | str, epoch: int) -> Path:
     return Path(folder) / f"epoch_{epoch:04d}.pt"
 
 
+def epoch_number(path: Path | str) -> int:
+    """The epoch of an epoch file, from its name (``epoch_file``'s)."""
+    return int(Path(path).stem.split("_")[1])
+
+
 def partial_file(folder: Path | str) -> Path:
     """The partial checkpoint (the epoch in progress) in the folder of epoch files ``folder``."""
     return Path(folder) / "partial_epoch.pt"
@@ -234,7 +239,7 @@ def resume_point(folder: Path, device, epochs: int | None = None) -> tuple[Path,
         except UnreadableCheckpoint as error:
             warn(f"{partial}: not a readable checkpoint ({error.reason}); resuming from the newest epoch file")
         else:
-            newest = int(found[-1].stem.split("_")[1]) if found else 0
+            newest = epoch_number(found[-1]) if found else 0
             if state["epoch"] >= newest and (epochs is None or state["epoch"] < epochs):
                 return partial, state
     for path in reversed(found):
