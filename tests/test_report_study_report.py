@@ -9,8 +9,9 @@ import pytest
 from riskpred import cli
 from riskpred.report.bootstrap import BootstrapConfig
 from riskpred.report.results import RESULT_FILE
-from riskpred.report.study import run_folder
+from riskpred.report.study import STUDY_SEEDS, run_folder
 from riskpred.report.study_report import study_report
+from riskpred.risk.weights import SCHEMES
 
 GAIN = 0.5  # m: location_risk's most-likely FDE is the baseline's minus this, on every vehicle
 
@@ -92,6 +93,14 @@ def test_a_study_with_nothing_evaluated_says_so(tmp_path):
     _run(tmp_path, "baseline", 0, 2)
     page = study_report(tmp_path, "empty")
     assert "0 of 12 runs evaluated" in page and page.rstrip().endswith("No run of the study is evaluated yet.")
+
+
+def test_a_complete_study_is_not_headed_so_far(tmp_path):
+    for scheme in SCHEMES:
+        for seed in STUDY_SEEDS:
+            _run(tmp_path, scheme, seed, 12, _examples(seed, GAIN if "location" in scheme else 0.0))
+    page = study_report(tmp_path, "complete", bootstrap=BootstrapConfig(n_resamples=50))
+    assert page.startswith("# The study\n") and "12 of 12 runs evaluated, 144 of 144 epochs trained" in page
 
 
 def test_the_command_writes_the_page(study, tmp_path, capsys):

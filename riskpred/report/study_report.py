@@ -1,4 +1,4 @@
-"""The study's findings so far as one markdown page (``riskpred study --report``).
+"""The study's findings as one markdown page (``riskpred study --report``).
 
 Chapter 04 shows the committed study among figures and diagnostics; this page
 holds what a reader of the study asks first, as plain text that can go in a
@@ -36,11 +36,14 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     of the constant-velocity check (s); ``paper``
     (``paper_reference.paper_tables``) adds the paper's own difference to each
     finding; ``noise`` is the seed-noise rule of the findings
-    (``claims.SeedNoise``). Before any run is evaluated the page says so after the runs'
+    (``claims.SeedNoise``). The heading says "so far" while a planned run is
+    not evaluated; before any run is evaluated the page says so after the runs'
     states."""
     slices, bootstrap, noise = slices or SliceConfig(), bootstrap or BootstrapConfig(), SeedNoise.parse(noise)
     status = study_status(study_dir)
-    parts = ["# The study so far", "", study_progress(status, label), "", "## Runs", "",
+    complete = bool(status["evaluated"].all())
+    parts = ["# The study" if complete else "# The study so far", "", study_progress(status, label), "",
+             "## Runs", "",
              "Wall-clock hours of the recorded epochs (`train_hours`, over `timed_epochs`) and of the "
              "evaluation (`eval_hours`).", "",
              frame_markdown(status[RUN_COLUMNS].astype({"threads": "Int64"}), 2)]
