@@ -10,6 +10,7 @@ from riskpred.experiments.study_plan import pending_runs
 from riskpred.report.figures import plot_training_losses
 from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import (
+    STUDY_SEEDS,
     evaluated_results,
     run_folder,
     study_complete,
@@ -20,6 +21,7 @@ from riskpred.report.study import (
     study_versus_constant_velocity,
 )
 from riskpred.risk import Grid, RiskHeatmap, normalize_counts, save_heatmaps
+from riskpred.risk.weights import SCHEMES
 from riskpred.training.checkpoints import load_checkpoint, partial_file
 from riskpred.training.run_lock import exclusive_run
 
@@ -121,10 +123,16 @@ def test_training_curves_have_one_line_per_started_run(tmp_path):
     assert panels["Pedestrian"].get_lines()[0].get_ydata().tolist() == [2.0, 1.0, 0.0]
 
 
-def test_the_committed_study_is_consistent():
+# the committed study, and the location-risk run trained again with the likelihood divided by the weights
+COMMITTED_STUDIES = [("results/city_study", SCHEMES, STUDY_SEEDS),
+                     ("results/city_weights_normalised", ("location_risk",), (0,))]
+
+
+@pytest.mark.parametrize("folder, schemes, seeds", COMMITTED_STUDIES, ids=[c[0] for c in COMMITTED_STUDIES])
+def test_the_committed_study_is_consistent(folder, schemes, seeds):
     """Each committed run's newest epoch file is the epoch its train log reaches, at the study's schedule."""
-    study = paths.resolve("results/city_study")
-    status = study_status(study)
+    study = paths.resolve(folder)
+    status = study_status(study, schemes, seeds)
     started = status[status["epochs"] > 0]
     assert len(started) >= 1
     for row in started.itertuples():
@@ -134,7 +142,8 @@ def test_the_committed_study_is_consistent():
         assert state["epoch"] == row.epochs and row.planned == 12 and state["config"]["train"]["seed"] == row.seed
     if status["evaluated"].any():  # Fig. 1c on the study: its runs weighted with one set of heatmaps
         assert len(study_heatmaps(study, status)) >= 1
-    curves = study_losses(study).groupby(["scheme", "seed"])["epoch"].max()  # the book's training curves
+    # the book's training curves
+    curves = study_losses(study, schemes, seeds).groupby(["scheme", "seed"])["epoch"].max()
     assert curves.to_dict() == {(row.scheme, row.seed): row.epochs for row in started.itertuples()}
     for row in status.itertuples():  # a run saved within an epoch: its partial checkpoint continues the newest
         partial = partial_file(run_folder(study, row.scheme, row.seed) / "checkpoints")
