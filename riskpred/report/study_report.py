@@ -20,7 +20,13 @@ from riskpred.report.bootstrap import BootstrapConfig
 from riskpred.report.claims import SeedNoise, check_claims, seeds_evaluated, verdict_counts
 from riskpred.report.markdown import frame_markdown
 from riskpred.report.slices import SliceConfig
-from riskpred.report.study import evaluated_results, study_progress, study_status, study_versus_constant_velocity
+from riskpred.report.study import (
+    evaluated_results,
+    study_complete,
+    study_progress,
+    study_status,
+    study_versus_constant_velocity,
+)
 from riskpred.report.tables import build_paper_tables, tables_markdown
 
 RUN_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours", "device", "threads"]
@@ -41,8 +47,7 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     states."""
     slices, bootstrap, noise = slices or SliceConfig(), bootstrap or BootstrapConfig(), SeedNoise.parse(noise)
     status = study_status(study_dir)
-    complete = bool(status["evaluated"].all())
-    parts = ["# The study" if complete else "# The study so far", "", study_progress(status, label), "",
+    parts = ["# The study" if study_complete(status) else "# The study so far", "", study_progress(status, label), "",
              "## Runs", "",
              "Wall-clock hours of the recorded epochs (`train_hours`, over `timed_epochs`) and of the "
              "evaluation (`eval_hours`).", "",
