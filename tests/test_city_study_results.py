@@ -9,7 +9,9 @@ every ``AUDIT_STRIDE``-th test batch of each node type
 constant-velocity errors of those examples within 1e-5 m (the most-likely
 prediction, ``most_likely_z``, is deterministic given the checkpoint and the
 CPU numerics: the study is evaluated with ``--portable-numerics``, the
-capped code the tests run). Runs
+capped code the tests run). The
+committed variants beside the study (``report.variant``) are checked as its
+runs, and each must differ from its study run in its one switch alone. Runs
 still in training are checked by ``tests/test_report_study.py``; while no run
 is evaluated the parametrised tests here have no cases.
 """
@@ -27,15 +29,19 @@ from riskpred.experiments.study import summary_metrics
 from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
 from riskpred.report.results import RESULT_FILE, read_results
-from riskpred.report.study import EPOCH_RECORD, run_folder, study_epoch_records, study_status
+from riskpred.report.study import EPOCH_RECORD, run_evaluated, run_folder, study_epoch_records, study_status
+from riskpred.report.variant import COMMITTED_VARIANTS, variant_change, variant_comparison
 
 STUDY = paths.resolve("results/city_study")
-EVALUATED = [run_folder(STUDY, row.scheme, row.seed) for row in study_status(STUDY).itertuples() if row.evaluated]
+VARIANTS = [run_folder(paths.resolve(folder), scheme, seed) for folder, scheme, seed, _ in COMMITTED_VARIANTS]
+# the study's evaluated runs, then the evaluated variants beside it (report.variant)
+EVALUATED = ([run_folder(STUDY, row.scheme, row.seed) for row in study_status(STUDY).itertuples() if row.evaluated]
+             + [run for run in VARIANTS if run_evaluated(run)])
 AUDIT_STRIDE = 20  # test batches 0, 20, 40, ... of each node type: a few hundred examples per run
 
 
 def _id(run) -> str:
-    return f"{run.parent.name}/{run.name}"
+    return f"{run.parents[1].name}/{run.parent.name}/{run.name}"
 
 
 @pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])
@@ -119,3 +125,16 @@ def test_the_epoch_records_read_together_are_the_committed_files():
         assert set(zip(records["scheme"], records["seed"])) == {
             (row.scheme, row.seed) for row in study_status(STUDY).itertuples()
             if run_folder(STUDY, row.scheme, row.seed) in WITH_EPOCHS}
+
+
+@pytest.mark.parametrize("variant, scheme, seed, change", [(run, *spec[1:]) for run, spec in
+                                                            zip(VARIANTS, COMMITTED_VARIANTS)],
+                         ids=[_id(r) for r in VARIANTS])
+def test_a_committed_variant_changes_one_switch_of_its_study_run(variant, scheme, seed, change):
+    """A variant is read as the effect of its switch only if nothing else of
+    the run differs: the same data, seed, schedule and model besides it."""
+    assert variant_change(STUDY, variant.parents[1], scheme, seed) == [change]
+    if run_evaluated(variant) and run_evaluated(run_folder(STUDY, scheme, seed)):  # chapter 04's comparison
+        compared = variant_comparison(STUDY, variant.parents[1], scheme, seed).set_index(["node_type", "metric"])
+        counts = read_results(variant / RESULT_FILE).query("horizon_s == 3.0").groupby("node_type").size()
+        assert compared["examples"].to_dict() == {key: counts[key[0]] for key in compared.index}

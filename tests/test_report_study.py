@@ -20,6 +20,7 @@ from riskpred.report.study import (
     study_summary,
     study_versus_constant_velocity,
 )
+from riskpred.report.variant import COMMITTED_VARIANTS
 from riskpred.risk import Grid, RiskHeatmap, normalize_counts, save_heatmaps
 from riskpred.risk.weights import SCHEMES
 from riskpred.training.checkpoints import load_checkpoint, partial_file
@@ -125,7 +126,7 @@ def test_training_curves_have_one_line_per_started_run(tmp_path):
 
 # the committed study, and the location-risk run trained again with the likelihood divided by the weights
 COMMITTED_STUDIES = [("results/city_study", SCHEMES, STUDY_SEEDS),
-                     ("results/city_weights_normalised", ("location_risk",), (0,))]
+                     *((folder, (scheme,), (seed,)) for folder, scheme, seed, _ in COMMITTED_VARIANTS)]
 
 
 @pytest.mark.parametrize("folder, schemes, seeds", COMMITTED_STUDIES, ids=[c[0] for c in COMMITTED_STUDIES])

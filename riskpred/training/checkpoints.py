@@ -176,13 +176,14 @@ def _shown(value) -> str:
     return "(absent)" if value is _ABSENT else repr(value)
 
 
-def _differences(saved: dict, requested: dict, prefix: str = "") -> list[str]:
-    """``field: saved -> requested`` for every leaf that differs (nested dicts as ``a.b``)."""
+def config_differences(saved: dict, requested: dict, prefix: str = "") -> list[str]:
+    """``field: saved -> requested`` for every leaf that differs (nested dicts as ``a.b``): why a run
+    cannot resume, and what a variant of a run changed (``report.variant``)."""
     lines = []
     for key in sorted(set(saved) | set(requested), key=str):
         old, new = saved.get(key, _ABSENT), requested.get(key, _ABSENT)
         if isinstance(old, dict) and isinstance(new, dict):
-            lines += _differences(old, new, f"{prefix}{key}.")
+            lines += config_differences(old, new, f"{prefix}{key}.")
         elif old != new:
             lines.append(f"{prefix}{key}: {_shown(old)} -> {_shown(new)}")
     return lines
@@ -193,12 +194,12 @@ def check_resumable(path: Path, state: dict, config: dict, data: dict | None) ->
     epochs and the TensorBoard switch, or other data) than its checkpoint was
     trained with: one line per differing field, then how to start over instead."""
     saved = state.get("data")
-    differing = _differences(_compared(state["config"]), _compared(config))
+    differing = config_differences(_compared(state["config"]), _compared(config))
     if data is not None and saved is None:
         warnings.warn(f"{path}: the checkpoint does not record which data it was trained on (written before "
                       f"'data' was recorded); resuming it on {data}")
     elif data is not None:
-        differing += _differences(saved, data)
+        differing += config_differences(saved, data)
     if differing:
         raise ValueError("\n".join([f"{path}: trained with other settings than this run asks for "
                                      "(field: saved -> requested):", *(f"  {line}" for line in differing),

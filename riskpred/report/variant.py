@@ -1,0 +1,104 @@
+"""One run of the study trained again with a switch changed, beside the study.
+
+A variant (``results/city_weights_normalised`` is one: ``location_risk`` seed 0
+with ``--loss-normalisation weights``) lives in a folder laid out as the
+study's (``report.study.run_folder``) and sees the same data, seed, batches and
+numerics as the study's run of that scheme and seed, so the difference between
+the two is the switch's, example by example. The comparison below pairs every
+test example of the three models (the baseline of that seed, the study's run
+and the variant), gives both paired differences with their bootstrap
+intervals, and puts the variant beside the range of the study's seeds of the
+scheme: a switch whose effect stays within what another seed does is not told
+apart from a seed by one run.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_bootstrap
+from riskpred.report.results import RESULT_FILE, read_results
+from riskpred.report.slices import paired_difference, per_example
+from riskpred.report.study import evaluated_results, run_evaluated, run_folder, study_status
+from riskpred.training.checkpoints import config_differences
+
+# the variants committed beside the study (results/city_study): (folder relative to the repository
+# root, scheme, seed, the one setting it changes as ``variant_change`` words it)
+COMMITTED_VARIANTS = (("results/city_weights_normalised", "location_risk", 0,
+                       "model.loss_normalisation: 'batch' -> 'weights'"),)
+# (node type, result column) compared: the measures of Tables I-IV, and the pedestrians' KDE NLL
+VARIANT_MEASURES = (("VEHICLE", "fde_ml"), ("VEHICLE", "kde_nll"), ("PEDESTRIAN", "fde_ml"),
+                    ("PEDESTRIAN", "kde_nll"))
+VARIANT_COLUMNS = ("node_type", "metric", "examples", "baseline", "study", "variant",
+                   "variant_minus_study", "low", "high", "variant_minus_baseline", "baseline_low", "baseline_high",
+                   "study_seed_min", "study_seed_max", "study_seeds", "verdict")
+
+
+def variant_change(study_dir: str | Path, variant_dir: str | Path, scheme: str, seed: int) -> list[str]:
+    """What the variant changed: ``field: study -> variant`` for every setting
+    of the two runs' resolved configs (``checkpoints/config.json``) that
+    differs; FileNotFoundError naming the config that is not there."""
+    configs = []
+    for folder in (run_folder(study_dir, scheme, seed), run_folder(variant_dir, scheme, seed)):
+        path = folder / "checkpoints" / "config.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: not there; expected the resolved config of a started run")
+        configs.append(json.loads(path.read_text()))
+    return config_differences(*configs)
+
+
+def variant_comparison(study_dir: str | Path, variant_dir: str | Path, scheme: str, seed: int,
+                       horizon_s: float = 3.0, bootstrap: BootstrapConfig | None = None,
+                       baseline: str = "baseline") -> pd.DataFrame:
+    """One row per measure of ``VARIANT_MEASURES`` at ``horizon_s`` (s): the
+    examples all three models predict, the mean of the study's ``baseline``
+    of ``seed``, of the study's ``scheme`` run of ``seed`` and of the variant
+    (m for FDE, nats for KDE NLL), ``variant_minus_study`` with its paired
+    interval (``low``, ``high``), ``variant_minus_baseline`` with its
+    interval, the lowest and highest per-seed mean of the study's evaluated
+    ``scheme`` seeds (``study_seeds`` of them, over the same examples) and the
+    ``verdict``: "beyond the seeds" where the variant's interval against the
+    study's run excludes 0 and its mean lies outside the range of the
+    scheme's seeds, else "within the seeds". Empty (with the columns) while
+    the variant, the study's run or the baseline of that seed is not evaluated."""
+    bootstrap = bootstrap or BootstrapConfig()
+    variant = run_folder(variant_dir, scheme, seed)
+    needed = (variant, run_folder(study_dir, scheme, seed), run_folder(study_dir, baseline, seed))
+    if not all(run_evaluated(folder) for folder in needed):
+        return pd.DataFrame(columns=list(VARIANT_COLUMNS))
+    study = evaluated_results(study_dir, study_status(study_dir, (baseline, scheme)))
+    runs = pd.concat([study[(study["scheme"] == baseline) & (study["seed"] == seed)].assign(scheme="baseline"),
+                      study[(study["scheme"] == scheme) & (study["seed"] == seed)].assign(scheme="study"),
+                      read_results(variant / RESULT_FILE).assign(scheme="variant")], ignore_index=True)
+    seeds = study[study["scheme"] == scheme]
+    rows = []
+    for node_type, metric in VARIANT_MEASURES:
+        examples = per_example(runs, metric, node_type, horizon_s).dropna(subset=["baseline", "study", "variant"])
+        key = f"variant/{scheme}/{seed}/{node_type}/{metric}/{horizon_s}"
+        against_study = paired_bootstrap(paired_difference(examples, "variant", "study"), bootstrap, key + "/study")
+        against_baseline = paired_bootstrap(paired_difference(examples, "variant", "baseline"), bootstrap,
+                                            key + "/baseline")
+        seed_means = _seed_means(seeds, examples, metric, horizon_s)
+        outside = not seed_means.min() <= examples["variant"].mean() <= seed_means.max()
+        beyond = outside and interval_side(against_study.low, against_study.high) != 0
+        rows.append({"node_type": node_type, "metric": metric, "examples": len(examples),
+                     "baseline": examples["baseline"].mean(), "study": examples["study"].mean(),
+                     "variant": examples["variant"].mean(),
+                     "variant_minus_study": against_study.mean, "low": against_study.low, "high": against_study.high,
+                     "variant_minus_baseline": against_baseline.mean, "baseline_low": against_baseline.low,
+                     "baseline_high": against_baseline.high, "study_seed_min": seed_means.min(),
+                     "study_seed_max": seed_means.max(), "study_seeds": len(seed_means),
+                     "verdict": "beyond the seeds" if beyond else "within the seeds"})
+    return pd.DataFrame(rows, columns=list(VARIANT_COLUMNS))
+
+
+def _seed_means(seeds: pd.DataFrame, examples: pd.DataFrame, metric: str, horizon_s: float) -> np.ndarray:
+    """The mean ``metric`` of each seed of a scheme's result rows over the
+    examples of ``examples`` (matched on scene, timestep, agent and node type)."""
+    node_type = examples["node_type"].iloc[0]
+    rows = seeds[(seeds["node_type"] == node_type) & np.isclose(seeds["horizon_s"], horizon_s)]
+    keys = examples[["scene", "t", "agent"]].drop_duplicates()
+    return rows.merge(keys, on=["scene", "t", "agent"]).groupby("seed")[metric].mean().to_numpy(np.float64)
