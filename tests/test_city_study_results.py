@@ -29,7 +29,14 @@ from riskpred.experiments.study import summary_metrics
 from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
 from riskpred.report.results import RESULT_FILE, read_results
-from riskpred.report.study import EPOCH_RECORD, run_evaluated, run_folder, study_epoch_records, study_status
+from riskpred.report.study import (
+    EPOCH_RECORD,
+    run_evaluated,
+    run_folder,
+    study_complete,
+    study_epoch_records,
+    study_status,
+)
 from riskpred.report.variant import COMMITTED_VARIANTS, variant_change, variant_comparison
 
 STUDY = paths.resolve("results/city_study")
@@ -42,6 +49,12 @@ AUDIT_STRIDE = 20  # test batches 0, 20, 40, ... of each node type: a few hundre
 
 def _id(run) -> str:
     return f"{run.parents[1].name}/{run.parent.name}/{run.name}"
+
+
+def test_every_planned_run_of_the_committed_study_is_evaluated():
+    """The study's README and chapter 04 read it as complete: 4 schemes x 3 seeds, each evaluated."""
+    status = study_status(STUDY)
+    assert len(status) == 12 and study_complete(status), status[~status["evaluated"]][["scheme", "seed", "state"]]
 
 
 @pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])
