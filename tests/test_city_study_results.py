@@ -151,3 +151,26 @@ def test_a_committed_variant_changes_one_switch_of_its_study_run(variant, scheme
         compared = variant_comparison(STUDY, variant.parents[1], scheme, seed).set_index(["node_type", "metric"])
         counts = read_results(variant / RESULT_FILE).query("horizon_s == 3.0").groupby("node_type").size()
         assert compared["examples"].to_dict() == {key: counts[key[0]] for key in compared.index}
+
+
+# the verdicts chapter 04 states in "What the study answers": supported ones by seed-noise rule, the rest
+# within seed noise
+SUPPORTED = {"pooled": {"Non-Stationary regresses stationary vehicles (Table I)",
+                        "Location-Risk improves vehicle KDE NLL (Table III)"},
+             "baseline": {"Non-Stationary regresses stationary vehicles (Table I)",
+                          "Location-Risk improves vehicle KDE NLL (Table III)",
+                          "Location-Risk improves all vehicles (Table II)"}}
+
+
+@pytest.mark.parametrize("noise", sorted(SUPPORTED))
+def test_the_committed_study_gives_the_verdicts_chapter_04_states(noise):
+    from riskpred.report.bootstrap import BootstrapConfig
+    from riskpred.report.claims import PAPER_CLAIMS, check_claims
+    from riskpred.report.study import evaluated_results
+    from riskpred.report.tables import build_paper_tables
+
+    tables = build_paper_tables(evaluated_results(STUDY, study_status(STUDY)), bootstrap=BootstrapConfig(500))
+    verdicts = check_claims(tables, noise=noise).set_index("claim")["verdict"]
+    assert len(verdicts) == len(PAPER_CLAIMS)
+    assert set(verdicts[verdicts == "supported"].index) == SUPPORTED[noise]
+    assert (verdicts[~verdicts.index.isin(SUPPORTED[noise])] == "within seed noise").all(), verdicts.to_dict()
