@@ -87,6 +87,7 @@ def test_the_command_writes_the_page(study, tmp_path, capsys):
     (["--bootstrap-resamples", "0"], "--bootstrap-resamples: expected >= 1, got 0"),
     (["--paper", "no_such_paper.md"], "--paper: no_such_paper.md is not a file"),
     (["--dir", "no_such_study"], "no_such_study is not a folder"),
+    (["--variant", "no_such_variant"], "--variant: no_such_variant is not a folder"),
 ])
 def test_bad_report_options_are_refused_before_anything_is_written(study, tmp_path, capsys, argv, message):
     out = tmp_path / "report.md"
@@ -96,7 +97,7 @@ def test_bad_report_options_are_refused_before_anything_is_written(study, tmp_pa
 
 
 def test_report_options_without_report_are_refused(study, capsys):
-    for option in (["--paper", "paper.md"], ["--seed-noise", "baseline"]):
+    for option in (["--paper", "paper.md"], ["--seed-noise", "baseline"], ["--variant", "variant"]):
         assert cli.main(["study", "--dir", str(study), "--status", *option]) != 0
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "expected --report with them" in err[0]

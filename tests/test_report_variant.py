@@ -3,8 +3,9 @@ a synthetic study and variant whose differences are known."""
 import pytest
 from study_factory import GAIN, examples, run
 
+from riskpred import cli
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.variant import VARIANT_COLUMNS, variant_change, variant_comparison
+from riskpred.report.variant import VARIANT_COLUMNS, variant_change, variant_comparison, variant_markdown
 
 BATCH = {"model": {"loss_normalisation": "batch"}}
 WEIGHTS = {"model": {"loss_normalisation": "weights"}}
@@ -52,3 +53,20 @@ def test_a_variant_not_yet_evaluated_gives_no_rows(study):
     assert frame.empty and list(frame.columns) == list(VARIANT_COLUMNS)
     with pytest.raises(FileNotFoundError, match="seed1/checkpoints/config.json: not there"):
         variant_change(study / "study", study / "variant", "location_risk", 1)
+
+
+def test_the_study_page_puts_each_variant_run_beside_the_study(study, tmp_path):
+    run(study / "variant", "location_risk", 0, 12, examples(0, GAIN + 0.3), WEIGHTS)
+    run(study / "variant", "baseline", 1, 5, config=WEIGHTS)  # in training: its state, no table
+    out = tmp_path / "page.md"
+    assert cli.main(["study", "--dir", str(study / "study"), "--report", str(out), "--bootstrap-resamples", "100",
+                     "--variant", str(study / "variant")]) == 0
+    page = out.read_text()
+    second, first = page.split("## Variant: ")[1:]  # in the study's order of schemes: the baseline first
+    assert first.startswith("`") and "location_risk seed 0" in first.splitlines()[0]
+    assert "evaluated; changed against the study's run: `model.loss_normalisation: 'batch' -> 'weights'`." in first
+    vehicles = [line for line in first.splitlines() if line.startswith("| VEHICLE | fde_ml |")]
+    assert len(vehicles) == 1 and "| -0.300 |" in vehicles[0] and vehicles[0].endswith("| beyond the seeds |")
+    assert "baseline seed 1" in second and "training: 5 of 12 epochs" in second and "No comparison yet" in second
+    with pytest.raises(ValueError, match="no run folder"):
+        variant_markdown(study / "study", study / "empty", "empty")

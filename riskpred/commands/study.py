@@ -40,6 +40,10 @@ def register(subparsers) -> None:
                         help="the seed standard error that makes a finding of --report 'within seed noise': "
                              "pooled over every scheme's seeds (default) or the baseline's seeds alone "
                              "(report.claims)")
+    parser.add_argument("--variant", nargs="+", default=None, metavar="DIR",
+                        help="folders of study runs trained again with a switch changed (e.g. "
+                             "results/city_weights_normalised), each put beside the study's run of its scheme "
+                             "and seed at the end of --report (report.variant)")
     parser.add_argument("--paper", default=None, metavar="MARKDOWN",
                         help="the paper's text, for its own differences beside each finding of --report "
                              "(default: $RISKPRED_PAPER, else beside the public data, where present)")
@@ -67,15 +71,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-runs: expected >= 1, got {args.max_runs}")
     if args.threads < 0:
         raise ValueError(f"--threads: expected >= 0, got {args.threads}")
-    if args.report is None and any(v is not None for v in (args.bootstrap_resamples, args.paper, args.seed_noise)):
-        raise ValueError("--bootstrap-resamples, --seed-noise and --paper shape the page of --report; "
+    if args.report is None and any(v is not None for v in (args.bootstrap_resamples, args.paper, args.seed_noise,
+                                                           args.variant)):
+        raise ValueError("--bootstrap-resamples, --seed-noise, --variant and --paper shape the page of --report; "
                          "expected --report with them")
     resamples = 2000 if args.bootstrap_resamples is None else args.bootstrap_resamples
     if resamples < 1:
         raise ValueError(f"--bootstrap-resamples: expected >= 1, got {resamples}")
     study_dir = Path(os.path.abspath(args.dir)) if args.dir else paths.REPO_ROOT / "results" / "city_study"
     if args.report is not None:
-        return write_report(study_dir, args.report, resamples, args.paper, args.seed_noise)
+        return write_report(study_dir, args.report, resamples, args.paper, args.seed_noise, args.variant or [])
     status = study_status(study_dir)
     print(status[STATUS_COLUMNS].to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.2f}"))
     print(study_progress(status, paths.portable(study_dir)))
@@ -102,11 +107,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None, seed_noise: str | None) -> int:
+def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | None, seed_noise: str | None,
+                 variants: list[str]) -> int:
     """``--report``: the page of ``report.study_report`` to ``out`` (``-``: the
-    terminal), written whole or not at all; a ``--dir`` or given ``--paper``
-    that is not there is refused before anything is computed; ``seed_noise``
-    the claims' seed-noise rule (None: the default of ``report.claims``)."""
+    terminal), written whole or not at all; a ``--dir``, given ``--paper`` or
+    ``--variant`` folder that is not there is refused before anything is
+    computed; ``seed_noise`` the claims' seed-noise rule (None: the default of
+    ``report.claims``); ``variants`` the folders of ``--variant``."""
     from riskpred.report.bootstrap import BootstrapConfig
     from riskpred.report.claims import SeedNoise
     from riskpred.report.paper_reference import default_paper_path, paper_tables
@@ -116,10 +123,16 @@ def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | No
         raise FileNotFoundError(f"--dir: {study_dir} is not a folder; expected the study's run folders")
     if paper_path is not None and not Path(paper_path).is_file():
         raise FileNotFoundError(f"--paper: {paper_path} is not a file; expected the paper's markdown text")
+    for folder in variants:
+        if not Path(folder).is_dir():
+            raise FileNotFoundError(f"--variant: {folder} is not a folder; expected a study run trained again "
+                                    "with a switch changed (<scheme>/seed<k>/)")
     paper_file = Path(paper_path) if paper_path is not None else default_paper_path()
     paper = paper_tables(paper_file) if paper_file.is_file() else None
     text = study_report(study_dir, paths.portable(study_dir), bootstrap=BootstrapConfig(n_resamples=resamples),
-                        paper=paper, noise=seed_noise or SeedNoise.POOLED)
+                        paper=paper, noise=seed_noise or SeedNoise.POOLED,
+                        variants=[(Path(os.path.abspath(folder)), paths.portable(os.path.abspath(folder)))
+                                  for folder in variants])
     if out == "-":
         print(text, end="")
     else:

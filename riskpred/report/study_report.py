@@ -6,12 +6,15 @@ note or an e-mail: where each run stands and what its epochs and evaluation
 cost, whether each evaluated run beats constant velocity, the paper's Tables
 I-IV on the evaluated runs (means over seeds, seed standard deviations,
 example counts, paired-bootstrap intervals of each scheme's difference to the
-baseline) and the verdict on each of the paper's findings. Every number is
+baseline) and the verdict on each of the paper's findings, and, where asked,
+a study run trained again with a switch changed beside the study's
+(``report.variant``). Every number is
 computed from the run folders when the page is made, with the same functions
 the book calls.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -28,13 +31,15 @@ from riskpred.report.study import (
     study_versus_constant_velocity,
 )
 from riskpred.report.tables import build_paper_tables, tables_markdown
+from riskpred.report.variant import variant_markdown
 
 RUN_COLUMNS = ["scheme", "seed", "state", "train_hours", "timed_epochs", "eval_hours", "device", "threads"]
 
 
 def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None = None,
                  bootstrap: BootstrapConfig | None = None, horizon_s: float = 3.0,
-                 paper: dict[str, pd.DataFrame] | None = None, noise: SeedNoise | str = SeedNoise.POOLED) -> str:
+                 paper: dict[str, pd.DataFrame] | None = None, noise: SeedNoise | str = SeedNoise.POOLED,
+                 variants: Sequence[tuple[Path, str]] = ()) -> str:
     """The page, markdown. ``study_dir`` holds the run folders
     (``report.study.run_folder``), named ``label`` on the page; ``slices`` and
     ``bootstrap`` are those of the tables and the constant-velocity check
@@ -42,7 +47,9 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     of the constant-velocity check (s); ``paper``
     (``paper_reference.paper_tables``) adds the paper's own difference to each
     finding; ``noise`` is the seed-noise rule of the findings
-    (``claims.SeedNoise``). The heading says "so far" while a planned run is
+    (``claims.SeedNoise``); ``variants`` (folder, label) pairs of study runs
+    trained again with a switch changed, each put beside the study's run at
+    the end (``report.variant``). The heading says "so far" while a planned run is
     not evaluated; before any run is evaluated the page says so after the runs'
     states."""
     slices, bootstrap, noise = slices or SliceConfig(), bootstrap or BootstrapConfig(), SeedNoise.parse(noise)
@@ -64,6 +71,8 @@ def study_report(study_dir: str | Path, label: str, slices: SliceConfig | None =
     parts += tables_markdown(tables)
     parts += ["## The paper's findings", ""] + _claims_part(
         check_claims(tables, paper=paper, noise=noise), results, noise)
+    for folder, name in variants:
+        parts += variant_markdown(study_dir, folder, name, horizon_s, bootstrap)
     return "\n".join(parts)
 
 

@@ -20,9 +20,11 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_bootstrap
+from riskpred.report.markdown import frame_markdown
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import paired_difference, per_example
-from riskpred.report.study import evaluated_results, run_evaluated, run_folder, study_status
+from riskpred.report.study import STUDY_SEEDS, evaluated_results, run_evaluated, run_folder, study_status
+from riskpred.risk.weights import SCHEMES
 from riskpred.training.checkpoints import config_differences
 
 # the variants committed beside the study (results/city_study): (folder relative to the repository
@@ -35,6 +37,37 @@ VARIANT_MEASURES = (("VEHICLE", "fde_ml"), ("VEHICLE", "kde_nll"), ("PEDESTRIAN"
 VARIANT_COLUMNS = ("node_type", "metric", "examples", "baseline", "study", "variant",
                    "variant_minus_study", "low", "high", "variant_minus_baseline", "baseline_low", "baseline_high",
                    "study_seed_min", "study_seed_max", "study_seeds", "verdict")
+
+
+def variant_runs(variant_dir: str | Path) -> list[tuple[str, int]]:
+    """The (scheme, seed) of every started run in ``variant_dir`` (a run
+    folder of the study's layout with its resolved config), in the study's order."""
+    return [(scheme, seed) for scheme in SCHEMES for seed in STUDY_SEEDS
+            if (run_folder(variant_dir, scheme, seed) / "checkpoints" / "config.json").is_file()]
+
+
+def variant_markdown(study_dir: str | Path, variant_dir: str | Path, label: str, horizon_s: float = 3.0,
+                     bootstrap: BootstrapConfig | None = None) -> list[str]:
+    """Lines of markdown for the page of ``riskpred study --report --variant``:
+    per started run of ``variant_dir`` (named ``label``), its state, what it
+    changed against the study's run and, once both are evaluated, the table
+    of ``variant_comparison``; ValueError when ``variant_dir`` holds no run."""
+    runs = variant_runs(variant_dir)
+    if not runs:
+        raise ValueError(f"{label}: no run folder (<scheme>/seed<k>/checkpoints/config.json) in it; "
+                         "expected a study run trained again with a switch changed")
+    lines = []
+    for scheme, seed in runs:
+        state = study_status(variant_dir, (scheme,), (seed,)).iloc[0]["state"]
+        changed = ", ".join(f"`{line}`" for line in variant_change(study_dir, variant_dir, scheme, seed))
+        lines += [f"## Variant: `{label}`, {scheme} seed {seed}", "",
+                  f"{state}; changed against the study's run: {changed or 'nothing'}.", ""]
+        compared = variant_comparison(study_dir, variant_dir, scheme, seed, horizon_s, bootstrap)
+        lines += ([f"At {horizon_s:g} s, paired by example (FDE in m, KDE NLL in nats):", "",
+                   frame_markdown(compared), ""] if len(compared) else
+                  ["No comparison yet: the variant, the study's run and the baseline of its seed are not all "
+                   "evaluated.", ""])
+    return lines
 
 
 def variant_change(study_dir: str | Path, variant_dir: str | Path, scheme: str, seed: int) -> list[str]:
