@@ -133,11 +133,12 @@ def test_committed_epoch_record_ends_with_what_the_committed_checkpoint_gives(ru
 
 def test_the_epoch_records_read_together_are_the_committed_files():
     records = study_epoch_records(STUDY, study_status(STUDY))
-    assert len(records) == sum(len(pd.read_csv(run / EPOCH_RECORD)) for run in WITH_EPOCHS)
-    if WITH_EPOCHS:
+    in_study = [run for run in WITH_EPOCHS if run.parents[1] == STUDY]  # the variants' records are their own
+    assert len(records) == sum(len(pd.read_csv(run / EPOCH_RECORD)) for run in in_study)
+    if in_study:
         assert set(zip(records["scheme"], records["seed"])) == {
             (row.scheme, row.seed) for row in study_status(STUDY).itertuples()
-            if run_folder(STUDY, row.scheme, row.seed) in WITH_EPOCHS}
+            if run_folder(STUDY, row.scheme, row.seed) in in_study}
 
 
 @pytest.mark.parametrize("variant, scheme, seed, change", [(run, *spec[1:]) for run, spec in
@@ -174,3 +175,21 @@ def test_the_committed_study_gives_the_verdicts_chapter_04_states(noise):
     assert len(verdicts) == len(PAPER_CLAIMS)
     assert set(verdicts[verdicts == "supported"].index) == SUPPORTED[noise]
     assert (verdicts[~verdicts.index.isin(SUPPORTED[noise])] == "within seed noise").all(), verdicts.to_dict()
+
+
+def test_the_committed_variant_gives_what_chapter_04_states():
+    """Chapter 04 on location risk divided by the weights: its FDE gain on
+    vehicles is gone, most of its KDE NLL gain stays, its pedestrians are
+    worse than the study's run and the baseline."""
+    from riskpred.report.bootstrap import BootstrapConfig
+
+    folder, scheme, seed, _ = COMMITTED_VARIANTS[0]
+    assert run_evaluated(run_folder(paths.resolve(folder), scheme, seed)), f"{folder}: not evaluated"
+    rows = variant_comparison(STUDY, paths.resolve(folder), scheme, seed, bootstrap=BootstrapConfig(500))
+    rows = rows.set_index(["node_type", "metric"])
+    fde, nll = rows.loc[("VEHICLE", "fde_ml")], rows.loc[("VEHICLE", "kde_nll")]
+    assert fde["baseline_low"] < 0 < fde["baseline_high"] and fde["low"] > 0 and fde["verdict"] == "beyond the seeds"
+    assert nll["baseline_high"] < 0 and nll["variant_minus_baseline"] / (nll["study"] - nll["baseline"]) > 0.5
+    for metric in ("fde_ml", "kde_nll"):
+        pedestrians = rows.loc[("PEDESTRIAN", metric)]
+        assert pedestrians["low"] > 0 and pedestrians["baseline_low"] > 0
