@@ -27,16 +27,20 @@ from riskpred import paths
 from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
 from riskpred.experiments.study import summary_metrics
 from riskpred.numerics import PORTABLE_CPU_NUMERICS
+from riskpred.report.bootstrap import BootstrapConfig
+from riskpred.report.claims import PAPER_CLAIMS, check_claims
 from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.study import (
     EPOCH_RECORD,
+    evaluated_results,
     run_evaluated,
     run_folder,
     study_complete,
     study_epoch_records,
     study_status,
 )
+from riskpred.report.tables import build_paper_tables
 from riskpred.report.variant import COMMITTED_VARIANTS, variant_change, variant_comparison
 
 STUDY = paths.resolve("results/city_study")
@@ -165,11 +169,6 @@ SUPPORTED = {"pooled": {"Non-Stationary regresses stationary vehicles (Table I)"
 
 @pytest.mark.parametrize("noise", sorted(SUPPORTED))
 def test_the_committed_study_gives_the_verdicts_chapter_04_states(noise):
-    from riskpred.report.bootstrap import BootstrapConfig
-    from riskpred.report.claims import PAPER_CLAIMS, check_claims
-    from riskpred.report.study import evaluated_results
-    from riskpred.report.tables import build_paper_tables
-
     tables = build_paper_tables(evaluated_results(STUDY, study_status(STUDY)), bootstrap=BootstrapConfig(500))
     verdicts = check_claims(tables, noise=noise).set_index("claim")["verdict"]
     assert len(verdicts) == len(PAPER_CLAIMS)
@@ -181,8 +180,6 @@ def test_the_committed_variant_gives_what_chapter_04_states():
     """Chapter 04 on location risk divided by the weights: its FDE gain on
     vehicles is gone, most of its KDE NLL gain stays, its pedestrians are
     worse than the study's run and the baseline."""
-    from riskpred.report.bootstrap import BootstrapConfig
-
     folder, scheme, seed, _ = COMMITTED_VARIANTS[0]
     assert run_evaluated(run_folder(paths.resolve(folder), scheme, seed)), f"{folder}: not evaluated"
     rows = variant_comparison(STUDY, paths.resolve(folder), scheme, seed, bootstrap=BootstrapConfig(500))
