@@ -180,7 +180,7 @@ def test_the_committed_variant_gives_what_chapter_04_states():
     """Chapter 04 on location risk divided by the weights: its FDE gain on
     vehicles is gone, most of its KDE NLL gain stays, its pedestrians are
     worse than the study's run and the baseline."""
-    folder, scheme, seed, _ = COMMITTED_VARIANTS[0]
+    folder, scheme, seed, _ = COMMITTED_VARIANTS[0]  # seed 0: the one chapter 04 reads
     assert run_evaluated(run_folder(paths.resolve(folder), scheme, seed)), f"{folder}: not evaluated"
     rows = variant_comparison(STUDY, paths.resolve(folder), scheme, seed, bootstrap=BootstrapConfig(500))
     rows = rows.set_index(["node_type", "metric"])

@@ -124,9 +124,9 @@ def test_training_curves_have_one_line_per_started_run(tmp_path):
     assert panels["Pedestrian"].get_lines()[0].get_ydata().tolist() == [2.0, 1.0, 0.0]
 
 
-# the committed study, and the location-risk run trained again with the likelihood divided by the weights
+# the committed study, and the folders of the variants committed beside it (report.variant)
 COMMITTED_STUDIES = [("results/city_study", SCHEMES, STUDY_SEEDS),
-                     *((folder, (scheme,), (seed,)) for folder, scheme, seed, _ in COMMITTED_VARIANTS)]
+                     *((folder, SCHEMES, STUDY_SEEDS) for folder in sorted({v[0] for v in COMMITTED_VARIANTS}))]
 
 
 @pytest.mark.parametrize("folder, schemes, seeds", COMMITTED_STUDIES, ids=[c[0] for c in COMMITTED_STUDIES])

@@ -29,8 +29,8 @@ from riskpred.training.checkpoints import config_differences
 
 # the variants committed beside the study (results/city_study): (folder relative to the repository
 # root, scheme, seed, the one setting it changes as ``variant_change`` words it)
-COMMITTED_VARIANTS = (("results/city_weights_normalised", "location_risk", 0,
-                       "model.loss_normalisation: 'batch' -> 'weights'"),)
+COMMITTED_VARIANTS = tuple(("results/city_weights_normalised", "location_risk", seed,
+                             "model.loss_normalisation: 'batch' -> 'weights'") for seed in (0, 1, 2))
 # (node type, result column) compared: the measures of Tables I-IV, and the pedestrians' KDE NLL
 VARIANT_MEASURES = (("VEHICLE", "fde_ml"), ("VEHICLE", "kde_nll"), ("PEDESTRIAN", "fde_ml"),
                     ("PEDESTRIAN", "kde_nll"))
