@@ -58,16 +58,22 @@ def variant_markdown(study_dir: str | Path, variant_dir: str | Path, label: str,
                          "expected a study run trained again with a switch changed")
     lines = []
     for scheme, seed in runs:
-        state = study_status(variant_dir, (scheme,), (seed,)).iloc[0]["state"]
-        changed = ", ".join(f"`{line}`" for line in variant_change(study_dir, variant_dir, scheme, seed))
         lines += [f"## Variant: `{label}`, {scheme} seed {seed}", "",
-                  f"{state}; changed against the study's run: {changed or 'nothing'}.", ""]
+                  variant_state(study_dir, variant_dir, scheme, seed) + ".", ""]
         compared = variant_comparison(study_dir, variant_dir, scheme, seed, horizon_s, bootstrap)
         lines += ([f"At {horizon_s:g} s, paired by example (FDE in m, KDE NLL in nats):", "",
                    frame_markdown(compared), ""] if len(compared) else
                   ["No comparison yet: the variant, the study's run and the baseline of its seed are not all "
                    "evaluated.", ""])
     return lines
+
+
+def variant_state(study_dir: str | Path, variant_dir: str | Path, scheme: str, seed: int) -> str:
+    """One line: the variant run's state (``report.study.study_status``) and
+    what it changed against the study's run of its scheme and seed."""
+    state = study_status(variant_dir, (scheme,), (seed,)).iloc[0]["state"]
+    changed = ", ".join(f"`{line}`" for line in variant_change(study_dir, variant_dir, scheme, seed))
+    return f"{state}; changed against the study's run: {changed or 'nothing'}"
 
 
 def variant_change(study_dir: str | Path, variant_dir: str | Path, scheme: str, seed: int) -> list[str]:
@@ -102,11 +108,10 @@ def variant_comparison(study_dir: str | Path, variant_dir: str | Path, scheme: s
     needed = (variant, run_folder(study_dir, scheme, seed), run_folder(study_dir, baseline, seed))
     if not all(run_evaluated(folder) for folder in needed):
         return pd.DataFrame(columns=list(VARIANT_COLUMNS))
-    study = evaluated_results(study_dir, study_status(study_dir, (baseline, scheme)))
-    runs = pd.concat([study[(study["scheme"] == baseline) & (study["seed"] == seed)].assign(scheme="baseline"),
-                      study[(study["scheme"] == scheme) & (study["seed"] == seed)].assign(scheme="study"),
+    seeds = evaluated_results(study_dir, study_status(study_dir, (scheme,)))  # every seed: their range
+    runs = pd.concat([read_results(run_folder(study_dir, baseline, seed) / RESULT_FILE).assign(scheme="baseline"),
+                      seeds[seeds["seed"] == seed].assign(scheme="study"),
                       read_results(variant / RESULT_FILE).assign(scheme="variant")], ignore_index=True)
-    seeds = study[study["scheme"] == scheme]
     rows = []
     for node_type, metric in VARIANT_MEASURES:
         examples = per_example(runs, metric, node_type, horizon_s).dropna(subset=["baseline", "study", "variant"])
