@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 import torch.nn.functional as F
@@ -346,3 +347,59 @@ def test_a_training_epoch_resumed_at_a_batch_gives_the_rest_of_the_epoch(start):
         assert a.node_type == b.node_type and torch.equal(a.agent_index, b.agent_index)
         assert torch.equal(a.timestep, b.timestep) and torch.equal(a.weight, b.weight)
         torch.testing.assert_close(a.rotation_deg, b.rotation_deg, rtol=0, atol=0)
+
+
+def test_frequency_multiplier_classes_at_the_curvature_and_length_thresholds():
+    """Trajectron++'s counters by hand: over the non-robot vehicles in scene
+    order, ``seen`` counts every one, a moving track (longer than 1 m) of
+    curvature > 0.2 is high, else of curvature > 0.1 medium, each class with
+    its own counter; the multiplier is 3 * floor(seen / seen_with_this_class)."""
+    types = ["VEHICLE", "PEDESTRIAN", "VEHICLE", "VEHICLE", "VEHICLE", "VEHICLE"]
+    first = make_scene([(0, line(0, 10 * k, 5, 0)) for k in range(6)], types,
+                       robot=np.array([False, False, False, True, False, False]))
+    first.curvature[:] = [0.05, 0.5, 0.15, 0.5, 0.22, 0.3]
+    first.track_length[:] = 5.0
+    second = make_scene([(0, line(0, 10 * k, 5, 0)) for k in range(6)], ["VEHICLE"] * 6, name="t")
+    second.curvature[:] = [0.15, 0.1, 0.2, 0.3, 0.11, 0.21]
+    second.track_length[:] = [0.99, 5.0, 5.0, 1.01, 5.0, 5.0]
+    mults = frequency_multipliers([first, second], DataConfig())
+    assert mults[0].tolist() == [
+        1,  # seen 1: curvature 0.05
+        1,  # a pedestrian: not counted
+        3 * (2 // 1),  # seen 2, medium 1: curvature 0.15
+        1,  # the ego: not counted
+        3 * (3 // 1),  # seen 3, high 1: curvature 0.22
+        3 * (4 // 2),  # seen 4, high 2: curvature 0.3
+    ]
+    assert mults[1].tolist() == [
+        1,  # seen 5: curvature 0.15 but 0.99 m long
+        1,  # seen 6: curvature 0.1 is not above 0.1
+        3 * (7 // 2),  # seen 7, medium 2: curvature 0.2 is not above 0.2
+        3 * (8 // 3),  # seen 8, high 3: curvature 0.3, 1.01 m long
+        3 * (9 // 3),  # seen 9, medium 3: curvature 0.11
+        3 * (10 // 4),  # seen 10, high 4: curvature 0.21
+    ]
+
+
+def test_the_stationary_rule_freezes_smoothed_vehicle_tracks_shorter_than_one_metre():
+    """Straight tracks (the EKF keeps their length): 0.99 m is frozen at its first position, 1.012 m is not."""
+    speeds = [0.18, 0.184]  # m/s over 11 steps of 0.5 s
+    xy = np.stack([line(10, 20 + 5 * k, v, 0) for k, v in enumerate(speeds)])
+    first, last = np.zeros(2, np.int64), np.full(2, T - 1)
+    yes = np.ones(2, bool)
+    for kwargs in ({"stationary_length": DataConfig().stationary_path_length}, {}):  # the loader's and the default
+        state, stationary, _, length = track_states(xy, np.zeros((2, T)), first, last, yes, yes, 0.5, **kwargs)
+        np.testing.assert_allclose(length, [11 * 0.5 * v for v in speeds])
+        assert stationary.tolist() == [True, False]
+        assert (state[0, :, 0] == 10.0).all() and (state[0, :, 2] == 0.0).all()
+        assert state[1, -1, 0] == pytest.approx(10 + 11 * 0.5 * 0.184, rel=1e-6)
+
+
+def test_speed_shares_count_the_tracks_faster_than_fourteen_metres_per_second():
+    from riskpred.report.dataset import speed_shares
+
+    tracks = pd.DataFrame({"map_name": ["a", "a", "a", "b"], "max_speed": [0.0, 14.0, 14.01, 20.0]})
+    shares = speed_shares(tracks)
+    assert shares.loc["a", "max speed > 14 m/s"] == pytest.approx(1 / 3)  # 14 m/s itself is not above
+    assert shares.loc["all", "max speed > 14 m/s"] == 0.5
+    assert shares.loc["all", "max speed = 0 (stationary)"] == 0.25 and shares.loc["all", "vehicle tracks"] == 4

@@ -49,7 +49,8 @@ def test_off_road_share_reads_the_scene_raster_with_the_originals_margin():
     raster[0, :60, :] = 255
     scenes = [SimpleNamespace(map_vehicle=raster, map_resolution=res), SimpleNamespace(map_vehicle=None)]
     masks = DrivableMasks(scenes)
-    edge = 30.0 - OFF_ROAD_MARGIN_CELLS / res  # the grown obstacle starts here (m)
+    edge = 30.0 - 4 / res  # the grown obstacle starts here (m): Trajectron++'s margin of 4 cells
+    assert OFF_ROAD_MARGIN_CELLS == 4
     xs = [10.0, edge - 0.25, edge + 0.25, 40.0]  # well inside, just inside, inside the margin, off the road
     paths = torch.zeros(len(xs), 2, 3, 2, dtype=torch.float64)  # [S, B, T, 2]
     for i, x in enumerate(xs):
@@ -59,3 +60,22 @@ def test_off_road_share_reads_the_scene_raster_with_the_originals_margin():
     assert np.isnan(shares[1])  # a scene without a vehicle raster
     one = off_road_shares(paths[:1], torch.tensor([0, 0]), scenes, masks)
     np.testing.assert_array_equal(one, [0.0, 0.0])
+
+
+def test_a_miss_is_a_largest_pointwise_error_of_two_metres_or_more():
+    """The challenge's MissRateTopK_2 by hand: one example per largest
+    pointwise error (m), reached at a middle step while the final step is hit."""
+    largest = [1.5, 1.99, 2.0, 2.5]
+    truth = torch.zeros(len(largest), 6, 2, dtype=torch.float64)
+    path = truth.clone()
+    path[:, 2, 0] = torch.tensor(largest, dtype=torch.float64)
+    samples = path[None].expand(10, -1, -1, -1).clone()  # [S=10, B, T, 2]: every sample the same path
+    cols = horizon_columns(path, samples, truth, truth.clone(), 6, 10, None)
+    for name in ("miss_ml", "miss_1", "miss_5", "miss_10"):
+        np.testing.assert_array_equal(cols[name], [0.0, 0.0, 1.0, 1.0], err_msg=name)
+    np.testing.assert_array_equal(cols["fde_ml"], 0.0)  # the final step alone would never miss
+    # one sample within 2 m among the first 5 (not the first one): a hit from k = 5 on
+    samples[3, 3, 2, 0] = 1.0
+    cols = horizon_columns(path, samples, truth, truth.clone(), 6, 10, None)
+    assert (cols["miss_1"][3], cols["miss_5"][3], cols["miss_10"][3]) == (1.0, 0.0, 0.0)
+    assert MIN_K == (1, 5, 10)  # the challenge's k

@@ -159,3 +159,10 @@ def test_miss_reads_only_the_valid_steps():
     assert miss(pred, truth, valid=valid)[0] == 0.0
     pred[0, 0, 2] = 2.0
     assert miss(pred, truth, valid=valid)[0] == 1.0  # exactly the tolerance counts as a miss
+
+
+def test_miss_tolerance_is_two_metres_by_default():
+    truth = np.zeros((4, 3, 2))
+    pred = np.zeros((1, 4, 3, 2))
+    pred[0, :, 1, 1] = [1.5, 1.99, 2.0, 2.5]  # the largest pointwise error, at the middle step
+    np.testing.assert_array_equal(miss(pred, truth), [0.0, 0.0, 1.0, 1.0])

@@ -29,6 +29,16 @@ def test_annealed_values_of_the_presets():
         assert abs(a.temperature - (0.05 - (0.05 - 2.0) * 0.997**step)) < 1e-12
         assert abs(a.z_logit_clip - (0.05 + 4.95 * _sig((step - 300) / 60))) < 1e-9
     assert Annealed.at(ModelConfig.eth_ucy(use_z_logit_clipping=False), 5).z_logit_clip is None
+    for step in (0, 300, 400, 1000):  # the ETH/UCY models anneal as the nuScenes ones (their released configs)
+        assert Annealed.at(ModelConfig.eth_ucy(), step) == Annealed.at(cfg, step)
+
+
+def test_kl_floor_and_likelihood_clip_of_the_presets():
+    g = torch.Generator().manual_seed(1)
+    lq = torch.log_softmax(torch.randn(5, 1, 25, generator=g), -1)
+    for cfg in (ModelConfig.int_ee_me(), ModelConfig.eth_ucy()):
+        assert kl_free_bits(lq, lq, cfg.kl_min) == torch.tensor(0.07)  # free bits: KL 0 is raised to 0.07 nats
+        assert cfg.log_p_yt_xz_max == 6.0  # nats: the per-step log-likelihood clip
 
 
 def test_latent_logits_mean_zero_then_clipped():

@@ -102,3 +102,25 @@ def test_verdicts_are_counted_and_seeds_listed_in_the_papers_order():
     results = pd.DataFrame({"scheme": ["non_stationary", "baseline", "baseline", "location_risk", "baseline"],
                             "seed": [0, 1, 0, 2, 1]})
     assert seeds_evaluated(results) == "baseline 0, 1; location_risk 2; non_stationary 0"
+
+
+def test_the_seed_noise_bound_is_two_standard_errors():
+    """A baseline seed 0.3 m worse gives a seed standard error of about 0.26 m:
+    a 0.39 m gain (1.5 of them) is within seed noise, a 0.65 m gain (2.5) a
+    finding; the interval alone supports both."""
+    rng = np.random.default_rng(1)
+    claim = (Claim("LR improves all vehicles", "II", "location_risk", 3.0, "all", True),)
+    # shifts less the baseline's 0.15 m seed mean offset: gains of 0.39 and 0.65 m
+    for shift, (low, high), expected in ((-0.24, (1.0, 2.0), "within seed noise"), (-0.5, (2.0, 3.0), "supported")):
+        results = _results(shift)
+        extra = results[results["scheme"] == "baseline"].copy()
+        extra["seed"] = 1
+        extra["fde_ml"] = extra["fde_ml"] + 0.3 + rng.normal(0, 0.01, len(extra))
+        tables = build_paper_tables(pd.concat([results, extra], ignore_index=True),
+                                    bootstrap=BootstrapConfig(n_resamples=300))
+        out = check_claims(tables, claim)
+        ratio = abs(out.loc[0, "difference"]) / out.loc[0, "seed_se"]
+        assert low + 0.2 < ratio < high - 0.2
+        assert out.loc[0, "ci_high"] < 0  # the interval excludes 0
+        assert out.loc[0, "verdict"] == expected
+        assert check_claims(tables, claim, noise_factor=ratio - 0.01).loc[0, "verdict"] == "supported"

@@ -136,3 +136,11 @@ def test_save_load_round_trip(tmp_path):
     np.testing.assert_array_equal(back.weights, heat.weights)
     with pytest.raises(FileNotFoundError, match="missing.npz"):
         load_heatmaps(tmp_path / "missing.npz")
+
+
+def test_the_default_heatmap_has_the_papers_100_by_100_bins_weighted_1_to_10():
+    frame_id, xy, role = hand_scene()
+    heat = build_heatmap("hand", frame_id, xy, role, (0.0, 100.0, 0.0, 100.0))
+    assert heat.counts.shape == heat.weights.shape == (100, 100)  # bins of 1 m here
+    assert heat.counts[50, 51] == 1 and heat.weights[50, 51] == 10.0  # the VRU at (51, 50)
+    assert heat.weights.min() == 1.0
