@@ -15,14 +15,18 @@ trains, as each of the study's runs side by side on a two-core machine does.
 
 Each code runs in its own process: the working tree, and ``--before REV``
 exported with ``git archive`` into a temporary folder (its package on
-``PYTHONPATH``). The two alternate ``--repeats`` times; both read the same
-cached sample city (``RISKPRED_CACHE``, default ``cache/``). The table gives
+``PYTHONPATH``). With ``--numerics`` instead of ``--before``, the two codes are
+this tree twice: with native numerics and with ``--portable-numerics``'s
+(``riskpred.numerics.PORTABLE_CPU_NUMERICS``: torch, MKL and oneDNN capped at
+AVX2), what the capped training of the study costs on this CPU. The two
+alternate ``--repeats`` times; both read the same cached sample city
+(``RISKPRED_CACHE``, default ``cache/``). The table gives
 min / median / max per code and the ratio of the medians, then a roofline
 line for this tree's step (``bench/roofline.py``: its matrix-product FLOPs,
 counted on one more batch, against the matmul peak each worker measured).
 
-    .venv/bin/python bench/bench_city_train.py --before REV [--work train|build] [--node-type VEHICLE] \\
-        [--threads 1] [--batches 10] [--repeats 3]
+    .venv/bin/python bench/bench_city_train.py (--before REV | --numerics) [--work train|build] \\
+        [--node-type VEHICLE] [--threads 1] [--batches 10] [--repeats 3]
 
 Needs the sample city (``make sample``).
 """
@@ -88,9 +92,14 @@ def worker(node_type: str, threads: int, batches: int, work: str = "train") -> d
             "step_flops": flops, "step_s": seconds / batches, "peak_gflops": matmul_gflops()}
 
 
-def run_code(root: Path, args) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": str(args.threads),
-           "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache"))}
+def run_code(root: Path, args, numerics: dict[str, str] | None = None) -> dict:
+    """One worker process on the code in ``root``; ``numerics``: environment variables that
+    pin its numerics (None: the native ones, with any such variable of this process removed)."""
+    from riskpred.numerics import PORTABLE_CPU_NUMERICS
+
+    env = {name: value for name, value in os.environ.items() if name not in PORTABLE_CPU_NUMERICS}
+    env.update({"PYTHONPATH": str(root), "OMP_NUM_THREADS": str(args.threads),
+                "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache")), **(numerics or {})})
     command = [sys.executable, "-W", "ignore", __file__, "--worker", "--work", args.work, "--node-type",
                args.node_type, "--threads", str(args.threads), "--batches", str(args.batches)]
     done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True)
@@ -114,6 +123,8 @@ def export_commit(rev: str, folder: Path) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", help="the earlier commit (any git revision)")
+    ap.add_argument("--numerics", action="store_true",
+                    help="compare this tree with native numerics against --portable-numerics' capped ones")
     ap.add_argument("--work", default="train", choices=("train", "build"),
                     help="train: the training steps; build: assembling the batches only")
     ap.add_argument("--node-type", default="VEHICLE", choices=("VEHICLE", "PEDESTRIAN"))
@@ -125,29 +136,38 @@ def main() -> int:
     if args.worker:
         print(json.dumps(worker(args.node_type, args.threads, args.batches, args.work)))
         return 0
-    if not args.before:
-        ap.error("--before REV is required")
-    rates: dict[str, list[float]] = {"before": [], "this tree": []}
+    if bool(args.before) == args.numerics:
+        ap.error("give one of --before REV and --numerics")
+    from riskpred.numerics import PORTABLE_CPU_NUMERICS
+
+    peer = "portable" if args.numerics else "before"
+    rates: dict[str, list[float]] = {peer: [], "this tree": []}
     runs: list[dict] = []  # this tree's, for the roofline
     with tempfile.TemporaryDirectory() as tmp:
-        commit = export_commit(args.before, Path(tmp))
+        if args.numerics:
+            commit, codes = None, ((peer, REPO, PORTABLE_CPU_NUMERICS), ("this tree", REPO, None))
+        else:
+            commit = export_commit(args.before, Path(tmp))
+            codes = ((peer, Path(tmp), None), ("this tree", REPO, None))
         for repeat in range(args.repeats):
-            for code, root in (("before", Path(tmp)), ("this tree", REPO)):
-                run = run_code(root, args)
+            for code, root, numerics in codes:
+                run = run_code(root, args, numerics)
                 rates[code].append(run["examples_per_s"])
                 if code == "this tree":
                     runs.append(run)
                 print(f"repeat {repeat + 1}: {code} {rates[code][-1]:.1f} examples/s", flush=True)
     what = "training" if args.work == "train" else "batch building (no model, no prefetching)"
     warm_up = 2 if args.work == "train" else 1
+    against = (f"portable = this tree under {', '.join(f'{k}={v}' for k, v in PORTABLE_CPU_NUMERICS.items())}, "
+               "this tree = native numerics" if commit is None else f"before = {commit[:12]}")
     print(f"sample city, {args.node_type} {what}, batch 256, torch threads {args.threads}, {args.batches} batches "
-          f"after {warm_up} warm-up, {args.repeats} repeats; before = {commit[:12]}")
+          f"after {warm_up} warm-up, {args.repeats} repeats; {against}")
     print(f"| {'code':10s} | {'min ex/s':>9s} | {'median ex/s':>11s} | {'max ex/s':>9s} |")
     print(f"|{'-' * 12}|{'-' * 11}|{'-' * 13}|{'-' * 11}|")
     for code, values in rates.items():
         print(f"| {code:10s} | {min(values):9.1f} | {statistics.median(values):11.1f} | {max(values):9.1f} |")
-    ratio = statistics.median(rates["this tree"]) / statistics.median(rates["before"])
-    print(f"speed-up of this tree (ratio of the medians): {ratio:.2f}x")
+    ratio = statistics.median(rates["this tree"]) / statistics.median(rates[peer])
+    print(f"speed-up of this tree over {peer} (ratio of the medians): {ratio:.2f}x")
     if args.work == "train":
         print(roofline_line(f"this tree's {args.node_type} training step", runs[0]["step_flops"],
                             statistics.median(run["step_s"] for run in runs), max(run["peak_gflops"] for run in runs)))
