@@ -92,14 +92,13 @@ def worker(node_type: str, threads: int, batches: int, work: str = "train") -> d
             "step_flops": flops, "step_s": seconds / batches, "peak_gflops": matmul_gflops()}
 
 
-def run_code(root: Path, args, numerics: dict[str, str] | None = None) -> dict:
-    """One worker process on the code in ``root``; ``numerics``: environment variables that
-    pin its numerics (None: the native ones, with any such variable of this process removed)."""
-    from riskpred.numerics import PORTABLE_CPU_NUMERICS
-
-    env = {name: value for name, value in os.environ.items() if name not in PORTABLE_CPU_NUMERICS}
+def run_code(root: Path, args, pinned: dict[str, str]) -> dict:
+    """One worker process on the code in ``root``, with the numerics variables of ``pinned``
+    (those left empty are removed from the environment: the native numerics)."""
+    env = {name: value for name, value in os.environ.items() if name not in pinned}
     env.update({"PYTHONPATH": str(root), "OMP_NUM_THREADS": str(args.threads),
-                "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache")), **(numerics or {})})
+                "RISKPRED_CACHE": os.environ.get("RISKPRED_CACHE", str(REPO / "cache"))})
+    env.update({name: value for name, value in pinned.items() if value})
     command = [sys.executable, "-W", "ignore", __file__, "--worker", "--work", args.work, "--node-type",
                args.node_type, "--threads", str(args.threads), "--batches", str(args.batches)]
     done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True)
@@ -138,20 +137,21 @@ def main() -> int:
         return 0
     if bool(args.before) == args.numerics:
         ap.error("give one of --before REV and --numerics")
-    from riskpred.numerics import PORTABLE_CPU_NUMERICS
+    from riskpred.numerics import PORTABLE_CPU_NUMERICS  # here, not at the top: a worker may run older code
 
+    native = dict.fromkeys(PORTABLE_CPU_NUMERICS, "")
     peer = "portable" if args.numerics else "before"
     rates: dict[str, list[float]] = {peer: [], "this tree": []}
     runs: list[dict] = []  # this tree's, for the roofline
     with tempfile.TemporaryDirectory() as tmp:
         if args.numerics:
-            commit, codes = None, ((peer, REPO, PORTABLE_CPU_NUMERICS), ("this tree", REPO, None))
+            commit, codes = None, ((peer, REPO, PORTABLE_CPU_NUMERICS), ("this tree", REPO, native))
         else:
             commit = export_commit(args.before, Path(tmp))
-            codes = ((peer, Path(tmp), None), ("this tree", REPO, None))
+            codes = ((peer, Path(tmp), native), ("this tree", REPO, native))
         for repeat in range(args.repeats):
-            for code, root, numerics in codes:
-                run = run_code(root, args, numerics)
+            for code, root, pinned in codes:
+                run = run_code(root, args, pinned)
                 rates[code].append(run["examples_per_s"])
                 if code == "this tree":
                     runs.append(run)

@@ -54,7 +54,7 @@ from dataclasses import replace
 import pytest
 import test_model_equivalence as equivalence
 import torch
-from test_model_equivalence import _batch, _float64_factories, _models, _zeros
+from test_model_equivalence import _float64_factories, _models, _zeros, original_arguments
 from torch import nn, optim
 
 from riskpred import paths
@@ -116,17 +116,10 @@ def city_batches():
     return out
 
 
-def _as_original(cfg, orig, node_type, batch):
-    """``batch`` in float64 and as the original's keyword arguments:
-    ``test_model_equivalence._batch`` applied to this batch instead of its
-    synthetic one."""
+def _as_original(orig, batch):
+    """``batch`` in float64 (a copy: the fixture's batches stay as built) and as the original's arguments."""
     copy = replace(batch, neigh_hist_st=dict(batch.neigh_hist_st), neigh_edge_value=dict(batch.neigh_edge_value))
-    real = equivalence.make_batch
-    equivalence.make_batch = lambda *args, **kwargs: copy
-    try:
-        return _batch(cfg, orig, node_type, torch.float64)
-    finally:
-        equivalence.make_batch = real
+    return original_arguments(orig, copy, torch.float64)
 
 
 def _float64_annealer_constants(mp):
@@ -187,7 +180,7 @@ def _train_and_compare(original, shared_data, city_batches, hp, tcfg):
     table = original_name_table(mine)
     assert sorted(table.values()) == sorted(theirs), "the two models' parameters do not pair up"
     released = {k: p.detach().clone() for k, p in ours.items()}
-    data = {nt: [_as_original(cfg, origs[nt], nt, b) for b in city_batches[nt]] for nt in ENV_TYPES}
+    data = {nt: [_as_original(origs[nt], b) for b in city_batches[nt]] for nt in ENV_TYPES}
     opt, sched = _original_optimisers(registrar, hp)
     opts, scheds = make_optimizers(mine, tcfg)
     mine.train()

@@ -99,7 +99,12 @@ def _models(original, shared_data, preset, stem, env_types, dt, dtype=torch.floa
 
 def _batch(cfg, orig, node_type, dtype=torch.float32):
     """The synthetic batch of both tests, as riskpred's Batch and as the original's arguments."""
-    b = make_batch(cfg, node_type, B=6, N=3, seed=4)
+    return original_arguments(orig, make_batch(cfg, node_type, B=6, N=3, seed=4), dtype)
+
+
+def original_arguments(orig, b, dtype=torch.float32):
+    """``b`` with its float tensors in ``dtype`` (in place), and the original's
+    keyword arguments for the same examples (neighbours as per-example lists)."""
     for name in ("hist", "hist_st", "fut", "fut_st", "map_patch"):
         if getattr(b, name) is not None:
             setattr(b, name, getattr(b, name).to(dtype))
