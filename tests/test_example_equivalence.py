@@ -36,70 +36,42 @@ y_min), the rasters, each node's span, stationary freeze and frequency
 multiplier; and the raw annotation headings. Tolerances: float32 rounding
 (4 ulp of the quantity's magnitude; positions at the scene's magnitude).
 
-Two variants. "As published": each code as it is. "Controlled": the two
-root causes found below that change the scene arrays themselves are
-neutralised (the original keeps the last keyframe; riskpred's scenes are
-rebuilt with pyquaternion's yaw, by replacing ``riskpred.data.nuscenes._yaw``
-at run time; riskpred's files are untouched), so that every other
-difference shows on its own. In the controlled variant history, future,
-their standardised forms, present rows, neighbour sets and neighbour
-histories of every common example agree to float32 rounding, rotated or
-not (``test_example_tensors_match_once_keyframes_and_yaw_agree``,
-``test_augmented_examples_match``); so do the rasters and the node
-frequency multipliers.
+Each code as it is. riskpred follows the original where its examples once
+differed (each a DataConfig field or function named below, with the test that
+fails without it); every example and tensor then agrees to float32 rounding,
+rotated or not:
 
-Findings (the tests below fail on each, with the first example):
+1. Last keyframe (``DataConfig.last_keyframe``, False): process_data.py's
+   ``while sample['next']:`` never processes a scene's last sample
+   (``test_scenes_keep_the_same_keyframes_and_origin``: frames, the origin
+   round(min - 50 m), raster extents).
+2. Yaw (``riskpred/data/nuscenes.py`` ``_yaw``): pyquaternion's
+   ``yaw_pitch_roll[0]`` normalises the quaternion and uses ``2 (w z - x y)``,
+   so due west ([0, 0, 0, -1]) is -pi, not +pi; the bicycle EKF does not wrap
+   its heading innovation, so the sign changes smoothed tracks
+   (``test_annotation_headings_are_pyquaternions_yaw``).
+3. Stationary freeze (``DataConfig.freeze_to_scene_end``, True):
+   ``x[0].repeat(max_timesteps + 1)`` keeps a vehicle whose smoothed path is
+   shorter than 1 m for a scene's length of frames from its first one, past
+   its last annotation and the scene's end
+   (``test_stationary_vehicles_last_as_long_as_in_the_original``).
+4. Edge values (``DataConfig.edge_type_order``): the original's adjacency
+   cube holds the neighbour's ``NodeType.value`` (VEHICLE 1, PEDESTRIAN 2),
+   so a pedestrian neighbour's edge ramps 0.5, 1 (``test_edge_values_match``).
+5. Map patches (``riskpred/data/maps.py`` ``patch_stretch``): the original's
+   ``warp_affine_crop`` normalises its grid for align_corners=True and
+   samples with False: 0.2 % / 0.8 % stretched, half a pixel shifted
+   (``test_map_patches_match``).
+6. Augmentation (``DataConfig.rotate_neighbours``, False): ``augment`` hands
+   the augmented scene the non-augmented scene's temporal scene graph, so
+   neighbours' histories enter unrotated, relative to the rotated node
+   (``test_augmented_neighbours_match``).
 
-1. Last keyframe. process_data.py's ``while sample['next']:`` never
-   processes a scene's last sample: the original's scenes have 39 frames,
-   riskpred's 40 (``riskpred/data/nuscenes.py`` ``scene_samples`` /
-   ``build_scene`` keep every sample). Extra riskpred examples at t = 33, a
-   different origin where the last frame holds the scene's minimum x or y
-   (the zero-padded rows of absent neighbours, (0 - x_t) / radius, then
-   differ), different raster extents, curvature / stationary decisions of
-   tracks reaching the end.
-2. Yaw. ``riskpred/data/nuscenes.py`` ``_yaw`` computes
-   ``arctan2(2 (w z + x y), ...)`` of the raw quaternion; pyquaternion's
-   ``yaw_pitch_roll[0]`` (the original) normalises it and uses
-   ``2 (w z - x y)``. For the city's westbound rotation [0, 0, 0, -1] that
-   is ``arctan2(+0.0, -1) = +pi`` against ``arctan2(-0.0, -1) = -pi``
-   (29 % of the city's annotations), and up to ~1e-6 rad elsewhere (the
-   6-decimal quaternions are not unit). The heading column differs by 2 pi
-   (x_st's by 2), and the bicycle EKF, which does not wrap its heading
-   innovation, smooths a vehicle turning into or out of west differently
-   in the two codes (positions, velocities, accelerations, heading rates).
-3. Stationary freeze. process_data.py replaces a vehicle whose smoothed path
-   is shorter than 1 m by ``x[0].repeat(max_timesteps + 1)``: the node then
-   lasts scene-length frames from its first one, past its last annotation
-   (as an example, and as a neighbour of whoever comes within radius).
-   riskpred freezes it over its own frames (``riskpred/data/smoothing.py``
-   ``track_states``).
-4. Edge values of PEDESTRIAN neighbours. The original's
-   ``TemporalSceneGraph.create_from_temp_scene_dict`` fills the adjacency
-   cube with the neighbour's ``NodeType.value`` (VEHICLE 1, PEDESTRIAN 2):
-   a pedestrian neighbour's edge ramps 0.5, 1 where riskpred's
-   (``ExampleBuilder._edge_values``, 0/1 adjacency) ramps 0.25, 0.75, 1;
-   the original's value is exactly min(1, 2 x riskpred's).
-5. Map patches. Rasters, patch centres and angles agree (the original's
-   crop applied to riskpred's raster at riskpred's position and heading
-   gives the original's patch), but the original's ``warp_affine_crop``
-   normalises its sampling grid by the image width where grid_sample
-   (align_corners=True) expects width - 1 and spans out_width + 1 pixels
-   with out_width samples: it samples 0.2 % / 0.8 % stretched, up to 0.4 px
-   off the pixel grid, bilinearly, where riskpred's ``crop_patches``
-   (``riskpred/data/maps.py`` ``_patch_theta``) samples the exact integer
-   pixel offsets. Pixels differ by up to ~0.5 at edges.
-6. Neighbour order. The original orders nodes by ``pd.unique`` of rows
-   sorted by frame with pandas' (unstable) quicksort; riskpred in
-   first-appearance order of the (frame, annotation) stable sort. Same
-   sets, different slots; the original's model sums neighbour encodings.
-7. Augmentation (original ``augment_scene`` at ``AUG_DEG`` against
-   ``build(rotation_deg=AUG_DEG)``): the node's own tensors agree; the
-   original's neighbours are NOT rotated: ``augment`` hands the augmented
-   scene the non-augmented scene's temporal scene graph, whose
-   ``get_neighbors`` returns the non-augmented nodes, so their histories are
-   taken unrotated, relative to the rotated node. riskpred rotates the whole
-   neighbourhood.
+What is left: neighbour order (``test_neighbour_order_matches``). The
+original orders nodes by ``pd.unique`` of rows sorted by frame with pandas'
+(unstable) quicksort; riskpred in first-appearance order of the (frame,
+annotation) stable sort. Same sets, different slots; the model sums the
+neighbour encodings, so only rounding differs.
 
 Patches to the original (the minimum to run it here, all in this file):
 
@@ -129,8 +101,6 @@ Patches to the original (the minimum to run it here, all in this file):
   per location (process_scene opens it per scene).
 * Data-only dependencies stubbed: ncls (unused), dill (unused), orjson
   (``dumps`` as json.dumps, the key of a memo).
-* Controlled variant only: ``while sample['next']:`` -> ``while sample is
-  not None:`` and the step to ``sample['next']`` giving None after the last.
 """
 from __future__ import annotations
 
@@ -178,11 +148,6 @@ PATCHES = [
      "    data = data.iloc[np.argsort(data['frame_id'].to_numpy(dtype=object), kind='quicksort')]\n"),
     ("        heading = node_df['heading'].values\n",
      "        heading = node_df['heading'].values.copy()\n"),
-]
-ALL_KEYFRAMES = [
-    ("    while sample['next']:\n", "    while sample is not None:\n"),
-    ("        sample = nusc.get('sample', sample['next'])\n",
-     "        sample = nusc.get('sample', sample['next']) if sample['next'] else None\n"),
 ]
 
 
@@ -419,20 +384,10 @@ def _pyquaternion_yaw(rotation: np.ndarray) -> np.ndarray:
 def _variant(ctx, name) -> Variant:
     if name in ctx.variants:
         return ctx.variants[name]
-    from riskpred.data import nuscenes as rn
     from riskpred.data.examples import frequency_multipliers
 
-    if name == "published":
-        pdm = _process_data()
-        rscenes = [ctx.by_name[n] for n in ctx.names]
-    else:
-        pdm = _process_data(ALL_KEYFRAMES)
-        with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(rn, "_yaw", _pyquaternion_yaw)
-            mp.setattr(rn, "split_scene_names", lambda *args: list(ctx.names))
-            rebuilt, _ = rn.load_nuscenes(ctx.city, VERSION, "train", ctx.config, progress=False, nusc=ctx.nusc)
-        rebuilt = {s.name: s for s in rebuilt}
-        rscenes = [rebuilt[n] for n in ctx.names]
+    pdm = _process_data()
+    rscenes = [ctx.by_name[n] for n in ctx.names]
     env, oscenes = _original_scenes(ctx, pdm)
     offset = {}
     for osc, rsc in zip(oscenes, rscenes):
@@ -441,10 +396,7 @@ def _variant(ctx, name) -> Variant:
         d = rsc.pos_raw[ego, :len(theirs)] - rsc.origin - theirs  # the unsmoothed ego: x_min - origin
         offset[rsc.name] = np.round(d.mean(axis=0))
         assert np.abs(d - offset[rsc.name]).max() < 1e-6, (rsc.name, d)
-    if name == "published":
-        mults = dict(zip(ctx.order, frequency_multipliers(ctx.train, ctx.config)))
-    else:
-        mults = {}
+    mults = dict(zip(ctx.order, frequency_multipliers(ctx.train, ctx.config)))
     ctx.variants[name] = Variant(name, pdm, env, oscenes, rscenes, offset, mults)
     return ctx.variants[name]
 
@@ -654,8 +606,8 @@ def test_scenes_keep_the_same_keyframes_and_origin(ctx):
     assert not bad, (
         f"{len(bad)} of {len(rows)} scenes differ in frames or origin: {bad[:4]}. The original's "
         "process_data.py `while sample['next']:` never processes a scene's last sample; riskpred/data/"
-        "nuscenes.py scene_samples / build_scene keep it (frames, the origin = round(min - 50 m) where the "
-        "last frame holds the minimum, raster extents, tracks reaching the end)")
+        "nuscenes.py scene_samples / build_scene must drop it too (DataConfig.last_keyframe False): frames, "
+        "the origin = round(min - 50 m) where the last frame holds the minimum, raster extents)")
 
 
 def test_annotation_headings_are_pyquaternions_yaw(ctx):
@@ -709,16 +661,15 @@ def test_examples_as_published_equal_the_originals(ctx):
             if bad:
                 problems.append(f"{nt} edge values of {other} neighbours: {len(bad)} of {len(pairs)} differ, first "
                                 f"{bad[0][2]}: original {bad[0][0]}, riskpred {bad[0][1]}")
-    assert not problems, ("riskpred's examples differ from the original's (causes: the tests on the controlled "
-                          "variant and the module docstring):\n" + "\n".join(problems))
+    assert not problems, ("riskpred's examples differ from the original's (causes: the tests below and the "
+                          "module docstring):\n" + "\n".join(problems))
 
 
-def test_example_tensors_match_once_keyframes_and_yaw_agree(ctx):
-    """Controlled variant: the original keeps the last keyframe, riskpred uses pyquaternion's yaw.
-    History, future, their standardised forms, present rows, neighbour sets and standardised histories,
+def test_example_tensors_match(ctx):
+    """History, future, their standardised forms, present rows, neighbour sets and standardised histories,
     for the examples both codes have, the ego's included."""
-    _, comparisons = _both(ctx, "controlled")
-    print("\n" + _summary("controlled (last keyframe kept, pyquaternion's yaw)", comparisons))
+    _, comparisons = _both(ctx, "published")
+    print("\n" + _summary("as published", comparisons))
     problems = []
     for nt, c in comparisons.items():
         assert c.common > 100 and (c.ego_examples > 0 or nt != "VEHICLE"), (nt, c.common, c.ego_examples)
@@ -733,7 +684,7 @@ def test_example_tensors_match_once_keyframes_and_yaw_agree(ctx):
 
 
 def test_stationary_vehicles_last_as_long_as_in_the_original(ctx):
-    variant, comparisons = _both(ctx, "controlled")
+    variant, comparisons = _both(ctx, "published")
     c = comparisons["VEHICLE"]
     stationary = {(r.name, a) for r in variant.rscenes for a, s in zip(r.agent_id, r.stationary) if s}
     unexplained = [k for k in c.only_original if (k[0], k[2]) not in stationary]
@@ -747,12 +698,12 @@ def test_stationary_vehicles_last_as_long_as_in_the_original(ctx):
         f"{sum(x.extension_neighbours for x in comparisons.values())} neighbour slots exist only in the original. "
         "process_data.py freezes a smoothed track shorter than 1 m as x[0].repeat(max_timesteps + 1), so the node "
         "lasts a scene's length of frames from its first one, past its last annotation; riskpred/data/smoothing.py "
-        f"track_states freezes it over its own frames. (first, last) original / riskpred: {spans[:4]}; "
+        f"track_states must too (DataConfig.freeze_to_scene_end). (first, last) original / riskpred: {spans[:4]}; "
         f"first extra example {c.only_original[:1]}")
 
 
 def test_edge_values_match(ctx):
-    _, comparisons = _both(ctx, "controlled")
+    _, comparisons = _both(ctx, "published")
     problems = []
     for nt, c in comparisons.items():
         for other, pairs in c.edge_pairs.items():
@@ -772,11 +723,11 @@ def test_edge_values_match(ctx):
         "edge values differ. The original's TemporalSceneGraph.create_from_temp_scene_dict puts the neighbour's "
         "NodeType.value (VEHICLE 1, PEDESTRIAN 2) into the adjacency cube that the edge-addition filter "
         "convolves, so a PEDESTRIAN neighbour's edge ramps twice as fast; riskpred's ExampleBuilder._edge_values "
-        "uses 0/1 adjacency:\n" + "\n".join(problems))
+        "must scale its adjacency by DataConfig.adjacency_value:\n" + "\n".join(problems))
 
 
 def test_map_rasters_match(ctx):
-    variant = _variant(ctx, "controlled")
+    variant = _variant(ctx, "published")
     bad = []
     for o, r in zip(variant.oscenes, variant.rscenes):
         for nt, ours in (("VEHICLE", r.map_vehicle), ("PEDESTRIAN", r.map_pedestrian)):
@@ -788,7 +739,7 @@ def test_map_rasters_match(ctx):
 
 
 def test_map_patches_match(ctx):
-    _, comparisons = _both(ctx, "controlled")
+    _, comparisons = _both(ctx, "published")
     maps = comparisons["VEHICLE"].maps
     inputs = maps["map_patch (original crop of riskpred raster)"]
     assert inputs[1] == 0, f"the original's crop of riskpred's raster at riskpred's pose differs: {inputs}"
@@ -821,11 +772,11 @@ def _sampling_offsets(ctx) -> str:
             f"{ours[-1, -1, 0]:.3f} and {ours[0, 0, 1]:.3f} to {ours[-1, -1, 1]:.3f} (max "
             f"{(theirs - ours).abs().max():.3f} px apart): the original's homography_warp normalises its grid by "
             "the image width where grid_sample(align_corners=True) expects width - 1, and spans out_width + 1 "
-            "pixels with out_width samples; riskpred/data/maps.py _patch_theta samples the integer offsets")
+            "pixels with out_width samples; riskpred/data/maps.py _patch_theta must follow (patch_stretch)")
 
 
 def test_neighbour_order_matches(ctx):
-    _, comparisons = _both(ctx, "controlled")
+    _, comparisons = _both(ctx, "published")
     orders = {nt: (c.order_differs, c.order_first) for nt, c in comparisons.items()}
     assert not any(n for n, _ in orders.values()), (
         f"neighbour slots in a different order (count, first: example, edge, original order, riskpred order): "
@@ -853,16 +804,16 @@ def test_frequency_multipliers_match(ctx):
 
 
 def test_augmented_examples_match(ctx):
-    """The original's augment_scene at AUG_DEG against build(rotation_deg=AUG_DEG), controlled variant:
+    """The original's augment_scene at AUG_DEG against build(rotation_deg=AUG_DEG):
     the node's own tensors; the map patch stays that of the unrotated pose in both."""
-    _, comparisons = _both(ctx, "controlled", AUG_DEG)
-    print("\n" + _summary(f"controlled, rotated by {AUG_DEG} degrees", comparisons))
+    _, comparisons = _both(ctx, "published", AUG_DEG)
+    print("\n" + _summary(f"rotated by {AUG_DEG} degrees", comparisons))
     problems = []
     for nt, c in comparisons.items():
         problems += [f"{nt} {p}" for p in c.checks.failures(["first_history_index", "hist rows", f"{nt} hist",
                                                               f"{nt} fut"])]
     # the map patch of a rotated example is its unrotated pose's, in both codes
-    _, unrotated = _both(ctx, "controlled")
+    _, unrotated = _both(ctx, "published")
     fingerprints, plain = comparisons["VEHICLE"].fingerprints, unrotated["VEHICLE"].fingerprints
     assert fingerprints and set(fingerprints) == set(plain)
     for side, code in enumerate(("riskpred", "original")):
@@ -874,7 +825,7 @@ def test_augmented_examples_match(ctx):
 
 
 def test_augmented_neighbours_match(ctx):
-    _, comparisons = _both(ctx, "controlled", AUG_DEG)
+    _, comparisons = _both(ctx, "published", AUG_DEG)
     problems = []
     for nt, c in comparisons.items():
         problems += [f"{nt} {p}" for p in c.checks.failures([f"{nt}->"])]
@@ -884,4 +835,4 @@ def test_augmented_neighbours_match(ctx):
         "are not rotated: process_data.py augment() gives the augmented scene the non-augmented scene's "
         "temporal scene graph, whose get_neighbors returns the non-augmented nodes (here (non-augmented, all) "
         f"neighbour Node objects per type: {used}); get_node_timestep_data takes their unrotated histories "
-        "relative to the rotated node. riskpred rotates the whole neighbourhood:\n" + "\n".join(problems))
+        "relative to the rotated node; riskpred must too (DataConfig.rotate_neighbours False):\n" + "\n".join(problems))

@@ -32,7 +32,8 @@ def count_examples(scenes: Sequence[SceneArrays], config: DataConfig, min_histor
         total = 0
         for s in scenes:
             rows = (s.agent_type == NODE_TYPE_IDS[node_type]) & (config.include_robot | ~s.is_robot)
-            total += int(np.maximum(s.last_frame[rows] - min_f - s.first_frame[rows] - min_h + 1, 0).sum())
+            last_t = np.minimum(s.last_frame[rows] - min_f, s.num_frames - 1)  # see example_index
+            total += int(np.maximum(last_t - s.first_frame[rows] - min_h + 1, 0).sum())
         out[node_type] = total
     return out
 

@@ -74,7 +74,8 @@ def example_index(scenes: Sequence[SceneArrays], node_type: str, config: DataCon
     for k, s in enumerate(scenes):
         agents = np.nonzero((s.agent_type == NODE_TYPE_IDS[node_type]) & (config.include_robot | ~s.is_robot))[0]
         start = s.first_frame[agents] + min_h
-        count = np.maximum(s.last_frame[agents] - min_f - start + 1, 0)
+        # a frozen vehicle's last frame may lie past the scene's (DataConfig.freeze_to_scene_end)
+        count = np.maximum(np.minimum(s.last_frame[agents] - min_f, s.num_frames - 1) - start + 1, 0)
         if mults is not None:
             reps = mults[k][agents]
             agents, start, count = (np.repeat(v, reps) for v in (agents, start, count))
@@ -135,6 +136,8 @@ class ExampleBuilder:
         self.agent_type = torch.as_tensor(cat("agent_type").astype(np.int64))
         self.first = torch.as_tensor(cat("first_frame").astype(np.int64))
         self.last = torch.as_tensor(cat("last_frame").astype(np.int64))
+        # each agent's scene's last frame: a frozen vehicle present past it has the state it had there
+        self.scene_end = torch.as_tensor(np.repeat([s.num_frames - 1 for s in self.scenes], sizes).astype(np.int64))
         self.map_names = tuple(sorted({s.map_name for s in self.scenes}))
         self.scene_map_index = torch.as_tensor([self.map_names.index(s.map_name) for s in self.scenes],
                                                dtype=torch.long)
@@ -161,7 +164,7 @@ class ExampleBuilder:
         """States [..., 8] and presence [...] of ``agents`` at ``times`` (same shape)."""
         safe_agent = agents.clamp(min=0)
         present = (agents >= 0) & (times >= self.first[safe_agent]) & (times <= self.last[safe_agent])
-        values = self.state[safe_agent, times.clamp(0, self.state.shape[1] - 1)]
+        values = self.state[safe_agent, torch.minimum(times.clamp(min=0), self.scene_end[safe_agent])]
         return torch.where(present[..., None], values, torch.zeros_like(values)), present
 
     def build(self, examples: ExampleIndex, rotation_deg: Optional[np.ndarray] = None) -> Batch:
@@ -221,7 +224,8 @@ class ExampleBuilder:
                     current: torch.Tensor, alpha: torch.Tensor):
         """Per edge type ``node_type->other``: the connected neighbours' standardised
         histories [B, N, H+1, D_other] (relative to the example's ``current`` state
-        [B, D], rotated by ``alpha`` [B] rad), their mask and edge values [B, N], and
+        [B, D]; rotated by ``alpha`` [B] rad with ``config.rotate_neighbours``, else
+        unrotated as the original takes them), their mask and edge values [B, N], and
         the sum of all connected edge values [B]; neighbours in scene order."""
         cfg, node_type, dim, batch = self.config, self.node_type, STATE_DIMS[self.node_type], g.shape[0]
         history = cfg.max_history
@@ -241,7 +245,8 @@ class ExampleBuilder:
             nb_t = hist_t[:, None, :].expand(batch, count, history + 1)  # [B, N, H+1]
             nb_raw, nb_ok = self._gather(nb[..., None].expand_as(nb_t), nb_t)  # [B, N, H+1, 8]
             nb_dim = STATE_DIMS[other]
-            nb_state = rotate_states(nb_raw, alpha[:, None, None], nb_ok)[..., :nb_dim]
+            turn = alpha if cfg.rotate_neighbours else torch.zeros_like(alpha)
+            nb_state = rotate_states(nb_raw, turn[:, None, None], nb_ok)[..., :nb_dim]
             shared = min(nb_dim, dim)
             nb_rel = torch.zeros(batch, 1, 1, nb_dim)
             nb_rel[..., :shared] = current[:, None, None, :shared]
@@ -275,10 +280,11 @@ class ExampleBuilder:
         dist = torch.linalg.norm(nb[..., :2] - own[:, None, :, :2], dim=-1)  # [B, A, L]
         right_type = (self.agent_type[candidates.clamp(min=0)] == NODE_TYPE_IDS[other]) & (candidates >= 0)
         not_self = candidates != g[:, None]
-        adj = (own_ok[:, None] & nb_ok & (dist <= self.config.radius(node_type, other))
-               & (right_type & not_self)[..., None]).float()  # [B, A, L]
+        near = (own_ok[:, None] & nb_ok & (dist <= self.config.radius(node_type, other))
+                & (right_type & not_self)[..., None]).float()  # [B, A, L]
+        adj = near * self.config.adjacency_value(other)  # the original's adjacency cube
         n_new = len(rem)
-        new = torch.stack([torch.clamp((adj[..., lag:lag + len(add)] * add).sum(-1), max=1.0) * adj[..., lag]
+        new = torch.stack([torch.clamp((adj[..., lag:lag + len(add)] * add).sum(-1), max=1.0) * near[..., lag]
                            for lag in range(n_new)], dim=-1)  # [B, A, len(rem)] new-edge values at lags 0..
         return torch.clamp((new * rem).sum(-1), max=1.0)
 

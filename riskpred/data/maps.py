@@ -7,9 +7,12 @@ ped_crossing, max(lane, road_segment, drivable_area)]. ``raster[c, i, j]``
 covers scene point (i / res, j / res).
 
 Patch convention: ``patch[c, r, s]`` samples the raster at pixel
-``centre + R(heading) @ (r - behind, s - lateral_left)``: rows run from
-``behind`` px behind the agent to ``ahead`` px ahead along its heading, columns
-from ``lateral`` px to its right (s = 0) to its left. Bilinear, zero outside.
+``centre + R(heading) @ (k_r (r - behind + 1/2) - 1/2, k_s (s - lateral_left + 1/2) - 1/2)``:
+rows run from ``behind`` px behind the agent to ``ahead`` px ahead along its
+heading, columns from ``lateral`` px to its right (s = 0) to its left. Bilinear,
+zero outside. The stretch ``k`` (``patch_stretch``, 1.002 and 1.008 for the nuScenes
+patch) is the original's: its warp normalises pixel coordinates for
+``align_corners=True`` and samples with ``grid_sample``'s default ``False``.
 """
 from __future__ import annotations
 
@@ -112,6 +115,20 @@ class MapAtlas:
                    torch.as_tensor([s[1] for s in sizes], dtype=torch.long))
 
 
+def patch_stretch(patch: tuple[int, int, int, int]) -> tuple[float, float]:
+    """(forward, lateral) scale of the original's patch sampling grid. Its crop
+    (``GeometricMap.get_cropped_maps_from_scene_map_batch``) rotates a window of
+    2 ceil(sqrt 2 x lat) x 2 ceil(sqrt 2 x long) px (lat = 2 max(lateral), long =
+    2 max(behind, ahead)) into a long x lat image; normalising both for
+    ``align_corners=True`` and sampling with ``False`` scales each output axis by
+    n / (n - 1) x (m - 1) / m (n: output size, m: the window's size along it) and
+    shifts it by half a pixel."""
+    lat_neg, behind, lat_pos, ahead = patch
+    lat, long = 2 * max(lat_neg, lat_pos), 2 * max(behind, ahead)
+    window_fwd, window_lat = 2 * math.ceil(math.sqrt(2) * lat), 2 * math.ceil(math.sqrt(2) * long)
+    return (long / (long - 1) * (window_fwd - 1) / window_fwd, lat / (lat - 1) * (window_lat - 1) / window_lat)
+
+
 def _patch_theta(centre_px: torch.Tensor, heading: torch.Tensor, patch: tuple[int, int, int, int]) -> torch.Tensor:
     """[B, 2, 3] float64: the affine map from ``affine_grid``'s normalised
     output coordinates (u over the S = 2 * lateral columns, v over the R =
@@ -120,9 +137,10 @@ def _patch_theta(centre_px: torch.Tensor, heading: torch.Tensor, patch: tuple[in
     rows, cols = behind + ahead, lat_neg + lat_pos
     cos, sin = torch.cos(heading), torch.sin(heading)
     # (u, v) -> (forward, left) pixel offset -> rotated by the heading -> + centre:
-    # fwd = fwd_scale v + fwd_shift, lat = lat_scale u + lat_shift
-    fwd_scale, fwd_shift = (rows - 1) / 2.0, (rows - 1) / 2.0 - behind
-    lat_scale, lat_shift = (cols - 1) / 2.0, (cols - 1) / 2.0 - lat_neg
+    # fwd = fwd_scale v + fwd_shift, lat = lat_scale u + lat_shift; offset k (i + 1/2) - 1/2 of index i
+    k_fwd, k_lat = patch_stretch(patch)
+    fwd_scale, fwd_shift = k_fwd * (rows - 1) / 2.0, k_fwd * ((rows - 1) / 2.0 - behind + 0.5) - 0.5
+    lat_scale, lat_shift = k_lat * (cols - 1) / 2.0, k_lat * ((cols - 1) / 2.0 - lat_neg + 0.5) - 0.5
     theta = torch.zeros(centre_px.shape[0], 2, 3, dtype=torch.float64, device=centre_px.device)
     theta[:, 0, 0] = -sin * lat_scale
     theta[:, 0, 1] = cos * fwd_scale

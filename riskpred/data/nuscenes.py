@@ -177,9 +177,17 @@ def scene_names(dataroot: str | Path, version: str) -> list[str]:
 
 
 def _yaw(rotation: np.ndarray) -> np.ndarray:
-    """Yaw (rad) of [N, 4] quaternions (w, x, y, z), as pyquaternion's yaw_pitch_roll[0]."""
-    w, x, y, z = rotation.T
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    """Yaw (rad) of [N, 4] quaternions (w, x, y, z), bit for bit pyquaternion's
+    ``yaw_pitch_roll[0]`` as the original reads it: each quaternion is divided by
+    its norm unless its squared norm is within 1e-14 of 1, and the numerator is
+    ``2 (w z - x y)``, pyquaternion's own. The sign of a zero numerator matters:
+    a heading of due west ([0, 0, 0, -1]) is -pi, not +pi."""
+    q = np.array(rotation, dtype=np.float64).reshape(-1, 4)
+    squares = ((q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]) + q[:, 2] * q[:, 2]) + q[:, 3] * q[:, 3]  # np.dot's order
+    scale = (np.abs(1.0 - squares) >= 1e-14) & (squares > 0)
+    q[scale] /= np.sqrt(squares[scale])[:, None]
+    w, x, y, z = q.T
+    return np.arctan2(2 * (w * z - x * y), 1 - 2 * (y ** 2 + z ** 2))
 
 
 def _scene_number(name: str) -> Optional[int]:
@@ -237,14 +245,15 @@ def risk_roles(category: pd.Series, moving: pd.Series, rider: pd.Series) -> np.n
     return role
 
 
-def scene_samples(nusc, scene: dict) -> list[dict]:
-    """The scene's samples (keyframes) in time order."""
+def scene_samples(nusc, scene: dict, last_keyframe: bool = True) -> list[dict]:
+    """The scene's samples (keyframes) in time order; without ``last_keyframe`` all but
+    the last, as the original's process_data reads them."""
     samples, token = [], scene["first_sample_token"]
     while token:
         sample = nusc.get("sample", token)
         samples.append(sample)
         token = sample["next"]
-    return samples
+    return samples if last_keyframe else samples[:-1]
 
 
 def _ego_rows(nusc, samples: list[dict], scene_name: str) -> pd.DataFrame:
@@ -268,9 +277,9 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
 
     ``ann`` is this scene's slice of :func:`annotation_table` with ``frame``,
     ``order`` (position in the sample's annotation list) and ``type`` columns."""
-    samples = scene_samples(nusc, scene)
+    samples = scene_samples(nusc, scene, config.last_keyframe)
     num_frames = len(samples)
-    wanted = ann[ann["type"] >= 0]
+    wanted = ann[(ann["type"] >= 0) & (ann["frame"] < num_frames)]
     wanted = wanted[wanted["type"].isin([NODE_TYPE_IDS[t] for t in config.node_types])]
     rows = pd.DataFrame({"frame": wanted["frame"], "order": wanted["order"], "agent": wanted["instance_token"],
                          "type": wanted["type"], "robot": False, "x": wanted["x"], "y": wanted["y"],
@@ -300,9 +309,11 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
     agent_type = sub["type"].to_numpy()[first_row].astype(np.int8)
     is_robot = sub["robot"].to_numpy()[first_row].astype(bool)
     is_vehicle = agent_type == NODE_TYPE_IDS["VEHICLE"]
+    first, last = first[keep], last[keep]  # track_states extends ``last`` of frozen vehicles
     state, stationary, curvature, track_len = track_states(
-        xy - origin, heading, first[keep], last[keep], is_vehicle, is_vehicle & ~is_robot, config.dt,
-        config.derivative, config.ekf_measurement_noise, config.stationary_path_length)
+        xy - origin, heading, first, last, is_vehicle, is_vehicle & ~is_robot, config.dt,
+        config.derivative, config.ekf_measurement_noise, config.stationary_path_length,
+        config.freeze_to_scene_end)
 
     vehicle_map = pedestrian_map = None
     if nusc_map is not None:
@@ -312,7 +323,7 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
     return SceneArrays(
         name=scene["name"], map_name=log["location"], dt=config.dt, origin=origin,
         agent_id=np.asarray(agent_keys[keep], dtype=str), agent_type=agent_type, is_robot=is_robot,
-        first_frame=first[keep], last_frame=last[keep], stationary=stationary, curvature=curvature,
+        first_frame=first, last_frame=last, stationary=stationary, curvature=curvature,
         track_length=track_len, size=sub[["length", "width", "height"]].to_numpy()[first_row],
         state=state, pos_raw=xy, risk_frame=risk["frame"].to_numpy().astype(np.int32),
         risk_xy=risk[["x", "y"]].to_numpy(np.float64),

@@ -17,7 +17,8 @@ import numpy as np
 from riskpred.notices import describe
 from riskpred.paths import atomic_write
 
-SCHEMA_VERSION = 2  # 2: 0/255 map rasters stored as packed bits (``<field>_bits`` + ``<field>_shape``)
+SCHEMA_VERSION = 3  # 3: a frozen vehicle's last_frame may lie past the scene's last frame
+# (2: 0/255 map rasters stored as packed bits, ``<field>_bits`` + ``<field>_shape``)
 
 # risk_role values
 ROLE_OTHER, ROLE_MOVING_VEHICLE, ROLE_VRU = 0, 1, 2

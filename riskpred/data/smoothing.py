@@ -146,16 +146,21 @@ def _scatter_back(dense: np.ndarray, aligned: np.ndarray, agents: np.ndarray, fi
 
 def track_states(xy: np.ndarray, heading: np.ndarray, first: np.ndarray, last: np.ndarray,
                  is_vehicle: np.ndarray, smooth: np.ndarray, dt: float, mode: str = "central",
-                 measurement_noise: float = 1.0, stationary_length: float = 1.0
+                 measurement_noise: float = 1.0, stationary_length: float = 1.0,
+                 freeze_to_end: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Trajectron++ state construction for contiguous tracks.
 
     xy [A, T, 2] and heading [A, T] (rad) are raw, NaN outside [first, last].
     Rows with ``smooth`` (non-ego vehicles) go through the bicycle EKF; a smoothed
     track shorter than ``stationary_length`` m is frozen at its first position and
-    heading over its own frames. Returns state [A, T, 8] float32 (x, y, vx, vy, ax,
-    ay, heading, heading_rate; pedestrians have 0 in the last two), stationary [A],
-    curvature [A], track path length [A] (m; 0 for unsmoothed rows).
+    heading over its own frames, or with ``freeze_to_end`` as the original's
+    ``x[0].repeat(T)``: over every frame from its first to T - 1, and ``last`` (updated
+    in place) becomes first + T - 1, past the scene's end, so that examples near the
+    end still have a future (it stays where it stands).
+    Returns state [A, T, 8] float32 (x, y, vx, vy, ax, ay, heading, heading_rate;
+    pedestrians have 0 in the last two), stationary [A], curvature [A], track path
+    length [A] (m; 0 for unsmoothed rows).
     """
     num, frames = heading.shape
     x, y, psi = xy[..., 0].copy(), xy[..., 1].copy(), heading.copy()
@@ -179,6 +184,12 @@ def track_states(xy: np.ndarray, heading: np.ndarray, first: np.ndarray, last: n
         for dense, aligned in ((x, sx), (y, sy), (psi, sh)):
             _scatter_back(dense, aligned, rows, f)
         stationary[rows], curvature[rows], path[rows] = still, curv, pl
+        if freeze_to_end:
+            frozen = rows[still]
+            after = np.arange(frames)[None, :] >= first[frozen, None]  # [S, T]
+            for dense in (x, y, psi):
+                dense[frozen] = np.where(after, dense[frozen, first[frozen]][:, None], np.nan)
+            last[frozen] = first[frozen] + frames - 1
     vx, vy = derivative(x, dt, mode), derivative(y, dt, mode)
     state = np.stack([x, y, vx, vy, derivative(vx, dt, mode), derivative(vy, dt, mode),
                       psi, angle_derivative(psi, dt, mode)], axis=-1)  # [A, T, 8]
