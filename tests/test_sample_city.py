@@ -160,6 +160,26 @@ def test_realism_figures(ann_table, summary):
         assert fig["peds_in_front_of_moving_vehicles"] > 0, location
 
 
+MAX_SIDEWAYS_STEP_SHARE = 0.001  # nuScenes vehicles change lanes over seconds, not within one 0.5 s step
+
+
+def test_vehicles_do_not_jump_sideways_or_teleport(ann_table, summary):
+    """Moving vehicles move more than 1 m sideways (across the mean heading of the step's two
+    annotations, so that a turn counts 0) in at most 0.1 % of their 0.5 s steps, as
+    `riskpred sample-city` prints it; no track steps faster than 30 m/s (a teleport)."""
+    veh = ann_table[ann_table["category"].isin(VEHICLES)].sort_values(["instance", "timestamp"])
+    same = veh["instance"].to_numpy()[1:] == veh["instance"].to_numpy()[:-1]
+    moving = (veh["attribute"].to_numpy()[:-1] == "vehicle.moving") & same
+    dx, dy = np.diff(veh["x"].to_numpy()), np.diff(veh["y"].to_numpy())
+    yaw = veh["yaw"].to_numpy()
+    across = np.angle(np.exp(1j * yaw[:-1]) + np.exp(1j * yaw[1:]))
+    sideways = np.abs(-dx * np.sin(across) + dy * np.cos(across))[moving]
+    share = float((sideways > 1.0).mean())
+    assert share <= MAX_SIDEWAYS_STEP_SHARE, share
+    assert math.isclose(share, summary["realism"]["sideways_step_share"], rel_tol=1e-9, abs_tol=1e-12)
+    assert np.hypot(dx, dy)[same].max() / 0.5 <= 30.0
+
+
 # Issue 26: the location-risk structure the paper's method feeds on, per map of the train split.
 MIN_INTERACTIONS, MIN_NONEMPTY_BINS = 2_400, 250
 TOP5_SHARE, ABOVE_EDGE_SHARE = (0.20, 0.32), (0.04, 0.15)

@@ -133,7 +133,7 @@ def _build_into(root: Path, seed: int, cfg: SampleCityConfig, key: dict) -> dict
         demand = write_demand(loc, cfg, net, seed, routes)
         fcd = work / f"{name}.fcd.csv"
         run_sumo(cfg, cfg.sim_end_s(loc), net_path, routes, seed, fcd)
-        tracks = location_tracks(read_fcd(fcd, cfg.warmup_s), cfg, name, demand.ego_ids)
+        tracks = location_tracks(read_fcd(fcd, cfg.warmup_s), cfg, name, demand.ego_ids, noise_seed=seed * 100 + index)
         expansion, drivable = map_expansion.build_map_expansion(net, name)
         export.write_json(expansion, expansion_dir / f"{name}.json")
         map_token = export.name_token(cfg.version, "map", name)

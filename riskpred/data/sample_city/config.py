@@ -120,6 +120,12 @@ class SampleCityConfig:
     scenes_per_log: int = 6
     ego_stagger_s: float = 15.0  # departure gap between consecutive egos
     step_length_s: float = 0.25  # SUMO integration step; fcd is written at 2 Hz
+    # SUMO's --lanechange.duration: a lane change moves the vehicle sideways over this many
+    # seconds, as a real one takes (SUMO's default, 0, jumps a lane width within one step)
+    lane_change_duration_s: float = 3.0
+    # std (m, per axis) of the noise added to every moving vehicle annotation's box centre, as a
+    # human annotator's boxes jitter (0: SUMO's exact positions)
+    annotation_noise_m: float = 0.0
     annotation_radius_m: float = 50.0  # agents annotated within this distance of the ego
     moving_speed_mps: float = 0.5  # vehicle.moving above, vehicle.stopped below
     ped_moving_speed_mps: float = 0.2
@@ -166,6 +172,9 @@ class SampleCityConfig:
         for key, value in positive.items():
             if not value > 0:
                 raise ValueError(f"SampleCityConfig.{key}: expected a positive value, got {value!r}")
+        if self.lane_change_duration_s < 0:
+            raise ValueError(f"SampleCityConfig.lane_change_duration_s: expected >= 0 s, "
+                             f"got {self.lane_change_duration_s!r}")
         if self.warmup_s < 0 or self.ego_stagger_s < 0:
             raise ValueError("SampleCityConfig.warmup_s / ego_stagger_s: expected >= 0")
         if abs(self.scene_duration_s * KEYFRAME_HZ - self.frames_per_scene) > 1e-9:

@@ -22,6 +22,23 @@ GRID_BINS = 100
 TOP_BIN_SHARE = 0.05
 CROSSING_AHEAD_M = 25.0  # a pedestrian this far ahead of a moving vehicle ...
 CROSSING_LATERAL_M = 2.5  # ... and this close to its centre line is "in front" of it
+SIDEWAYS_STEP_M = 1.0  # a moving vehicle's key-frame step (0.5 s) this far sideways is no real motion
+
+
+def sideways_steps(anns: pd.DataFrame) -> np.ndarray:
+    """Sideways displacement (m) of every key-frame step of a moving vehicle: consecutive
+    samples of one instance in one scene, the first annotated ``vehicle.moving``; measured
+    across the mean of the two annotations' yaws, so that a turn along a circular arc
+    (whose chord runs along that mean) counts as 0 and only motion no heading explains
+    remains: a lane change of a lane width within one step, a teleport."""
+    veh = anns[anns["category"].isin(VEHICLE_CATEGORIES)].sort_values(["scene", "instance", "sample"])
+    scene, inst, sample = (veh[c].to_numpy() for c in ("scene", "instance", "sample"))
+    x, y, yaw = (veh[c].to_numpy() for c in ("x", "y", "yaw"))
+    pair = (scene[1:] == scene[:-1]) & (inst[1:] == inst[:-1]) & (sample[1:] - sample[:-1] == 1)
+    pair &= veh["attribute"].to_numpy()[:-1] == "vehicle.moving"
+    mean_yaw = np.angle(np.exp(1j * yaw[:-1]) + np.exp(1j * yaw[1:]))
+    dx, dy = np.diff(x), np.diff(y)
+    return np.abs(-dx * np.sin(mean_yaw) + dy * np.cos(mean_yaw))[pair]
 
 
 def track_table(anns: pd.DataFrame) -> pd.DataFrame:
@@ -102,7 +119,14 @@ def location_figures(tracks: LocationTracks, bounds: tuple[float, float, float, 
         "interaction_top5pct_bin_share_midpoint": share_mid,
         "dropped_overlapping_annotations": tracks.dropped_overlap,
         "remaining_overlaps": int(len(overlapping_pairs(anns, key))),
+        "sideways_step_share": _sideways_share(anns),
     }
+
+
+def _sideways_share(anns: pd.DataFrame) -> float:
+    """Share of the moving vehicles' key-frame steps that go more than SIDEWAYS_STEP_M sideways."""
+    steps = sideways_steps(anns)
+    return float((steps > SIDEWAYS_STEP_M).mean()) if steps.size else 0.0
 
 
 def overall_figures(per_location: dict[str, dict], all_anns: list[pd.DataFrame]) -> dict:
@@ -115,6 +139,8 @@ def overall_figures(per_location: dict[str, dict], all_anns: list[pd.DataFrame])
         "dropped_overlapping_annotations", "remaining_overlaps")}
     total["stationary_vehicle_share"] = float((veh["path_m"] < STATIONARY_PATH_M).mean())
     total["high_speed_vehicle_share"] = float((veh["max_speed"] > HIGH_SPEED_MPS).mean())
+    sideways = np.concatenate([sideways_steps(a) for a in all_anns])
+    total["sideways_step_share"] = float((sideways > SIDEWAYS_STEP_M).mean()) if sideways.size else 0.0
     total["min_interaction_top5pct_bin_share"] = min(f["interaction_top5pct_bin_share"]
                                                      for f in per_location.values())
     return total

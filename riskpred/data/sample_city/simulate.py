@@ -27,6 +27,7 @@ def run_sumo(cfg: SampleCityConfig, end_s: float, net: Path, routes: Path, seed:
            "--fcd-output", str(fcd), "--device.fcd.period", str(1.0 / KEYFRAME_HZ),
            "--step-length", str(cfg.step_length_s), "--end", str(end_s),
            "--seed", str(seed), "--pedestrian.model", "striping",
+           "--lanechange.duration", str(cfg.lane_change_duration_s),
            "--ignore-route-errors", "true", "--time-to-teleport", "60",
            "--collision.action", "warn", "--no-step-log", "true", "--no-warnings", "true",
            "--duration-log.disable", "true"]

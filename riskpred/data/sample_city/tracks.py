@@ -26,6 +26,10 @@ VEHICLE_CATEGORIES = ("vehicle.car", "vehicle.truck", "vehicle.bus.rigid")
 PEDESTRIAN_CATEGORIES = ("human.pedestrian.adult", "human.pedestrian.child")
 MIN_OVERLAP_M2 = 1e-3  # boxes sharing less area than this only touch
 SAMPLE_SHIFT_M = 5_000.0  # x shift between samples in the overlap search (> any map extent)
+# A key-frame step (0.5 s) longer than this is no drive (30 m/s, above every speed limit and
+# speed factor of the towns) but a SUMO teleport of a vehicle stuck for time-to-teleport
+# seconds: the track ends there and a new instance starts, as an annotator would see a new car.
+TELEPORT_STEP_M = 15.0
 
 
 @dataclass
@@ -135,17 +139,19 @@ def overlapping_pairs(anns: pd.DataFrame, sample_key: np.ndarray) -> np.ndarray:
 
 
 def _assign_instances(anns: pd.DataFrame) -> pd.DataFrame:
-    """Sort by (scene, agent, sample); a new instance wherever a track has a gap."""
+    """Sort by (scene, agent, sample); a new instance wherever a track has a gap or a
+    teleport (a step longer than ``TELEPORT_STEP_M``)."""
     anns = anns.sort_values(["scene", "agent", "sample"], kind="stable").reset_index(drop=True)
+    step = np.hypot(np.diff(anns["x"].to_numpy()), np.diff(anns["y"].to_numpy()))
     same = (anns["scene"].to_numpy()[1:] == anns["scene"].to_numpy()[:-1]) & \
            (anns["agent"].to_numpy()[1:] == anns["agent"].to_numpy()[:-1]) & \
-           (np.diff(anns["sample"].to_numpy()) == 1)
+           (np.diff(anns["sample"].to_numpy()) == 1) & (step <= TELEPORT_STEP_M)
     anns["instance"] = np.concatenate([[0], np.cumsum(~same)]) if len(anns) else np.zeros(0, int)
     return anns
 
 
 def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
-                    ego_ids: tuple[str, ...]) -> LocationTracks:
+                    ego_ids: tuple[str, ...], noise_seed: int = 0) -> LocationTracks:
     """Annotate every agent within ``annotation_radius_m`` of the scene's ego at each key frame."""
     boxes = box_centres(fcd)
     frames = scene_frames(boxes, cfg, ego_ids)
@@ -165,4 +171,9 @@ def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
     i_loses = (prio[i] < prio[j]) | ((prio[i] == prio[j]) & (agent_code[i] > agent_code[j]))
     drop = np.unique(np.where(i_loses, i, j))
     anns = anns.drop(index=drop)
+    if cfg.annotation_noise_m > 0:
+        vehicle = (anns["category"].isin(VEHICLE_CATEGORIES) & (anns["attribute"] == "vehicle.moving")).to_numpy()
+        jitter = np.random.default_rng(noise_seed).normal(0.0, cfg.annotation_noise_m, (int(vehicle.sum()), 2))
+        anns.loc[vehicle, "x"] += jitter[:, 0]
+        anns.loc[vehicle, "y"] += jitter[:, 1]
     return LocationTracks(location, frames, _assign_instances(anns), int(drop.size))
