@@ -172,7 +172,10 @@ def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
     drop = np.unique(np.where(i_loses, i, j))
     anns = anns.drop(index=drop)
     if cfg.annotation_noise_m > 0:
-        vehicle = (anns["category"].isin(VEHICLE_CATEGORIES) & (anns["attribute"] != "vehicle.parked")).to_numpy()
+        # vehicles that never move keep their exact boxes: jitter would lengthen their path past the
+        # stationary rule's 1 m and make them curvy tracks for the frequency multiplier
+        moves = anns.groupby(["scene", "agent"])["attribute"].transform(lambda a: (a == "vehicle.moving").any())
+        vehicle = (anns["category"].isin(VEHICLE_CATEGORIES) & moves).to_numpy()
         jitter = np.random.default_rng(noise_seed).normal(0.0, cfg.annotation_noise_m, (int(vehicle.sum()), 2))
         anns.loc[vehicle, "x"] += jitter[:, 0]
         anns.loc[vehicle, "y"] += jitter[:, 1]
