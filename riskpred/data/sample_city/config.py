@@ -124,9 +124,8 @@ class SampleCityConfig:
     # seconds, as a real one takes (SUMO's default, 0, jumps a lane width within one step)
     lane_change_duration_s: float = 3.0
     # std (m, per axis) of the noise added to the box centre of every annotation of a vehicle that
-    # moves within the scene, as annotated boxes jitter; SUMO's exact positions (0) make a stopped vehicle's
-    # future exactly predictable, so its training likelihood reaches the clip and gives no gradient
-    annotation_noise_m: float = 0.0
+    # moves within the scene, as annotated boxes jitter; SUMO's exact positions (0) make a
+    # stopped vehicle's future exactly predictable, so its training likelihood reaches the clip and gives no gradient
     annotation_noise_m: float = 0.0
     annotation_radius_m: float = 50.0  # agents annotated within this distance of the ego
     moving_speed_mps: float = 0.5  # vehicle.moving above, vehicle.stopped below
