@@ -163,14 +163,6 @@ def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
     anns["category"] = anns["type"].map({k: v[0] for k, v in CATEGORIES.items()})
     anns["attribute"] = _attributes(anns, cfg)
     anns = anns.sort_values(["scene", "sample", "agent"], kind="stable").reset_index(drop=True)
-    # Busy crosswalks: SUMO lets a few boxes overlap; drop the lower-priority one (ped < bike < vehicle).
-    pairs = overlapping_pairs(anns, anns["scene"].to_numpy() * cfg.frames_per_scene + anns["sample"].to_numpy())
-    prio = anns["type"].map({k: v[1] for k, v in CATEGORIES.items()}).to_numpy()
-    agent_code = pd.factorize(anns["agent"], sort=True)[0]
-    i, j = pairs[:, 0], pairs[:, 1]
-    i_loses = (prio[i] < prio[j]) | ((prio[i] == prio[j]) & (agent_code[i] > agent_code[j]))
-    drop = np.unique(np.where(i_loses, i, j))
-    anns = anns.drop(index=drop)
     if cfg.annotation_noise_m > 0:
         # vehicles that never move keep their exact boxes: jitter would lengthen their path past the
         # stationary rule's 1 m and make them curvy tracks for the frequency multiplier
@@ -179,4 +171,12 @@ def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
         jitter = np.random.default_rng(noise_seed).normal(0.0, cfg.annotation_noise_m, (int(vehicle.sum()), 2))
         anns.loc[vehicle, "x"] += jitter[:, 0]
         anns.loc[vehicle, "y"] += jitter[:, 1]
+    # Busy crosswalks: SUMO lets a few boxes overlap; drop the lower-priority one (ped < bike < vehicle).
+    pairs = overlapping_pairs(anns, anns["scene"].to_numpy() * cfg.frames_per_scene + anns["sample"].to_numpy())
+    prio = anns["type"].map({k: v[1] for k, v in CATEGORIES.items()}).to_numpy()
+    agent_code = pd.factorize(anns["agent"], sort=True)[0]
+    i, j = pairs[:, 0], pairs[:, 1]
+    i_loses = (prio[i] < prio[j]) | ((prio[i] == prio[j]) & (agent_code[i] > agent_code[j]))
+    drop = np.unique(np.where(i_loses, i, j))
+    anns = anns.drop(index=drop)
     return LocationTracks(location, frames, _assign_instances(anns), int(drop.size))
