@@ -26,6 +26,10 @@ VEHICLE_CATEGORIES = ("vehicle.car", "vehicle.truck", "vehicle.bus.rigid")
 PEDESTRIAN_CATEGORIES = ("human.pedestrian.adult", "human.pedestrian.child")
 MIN_OVERLAP_M2 = 1e-3  # boxes sharing less area than this only touch
 SAMPLE_SHIFT_M = 5_000.0  # x shift between samples in the overlap search (> any map extent)
+# A key-frame step (0.5 s) longer than this is no drive (30 m/s, above every speed limit and
+# speed factor of the towns) but a SUMO teleport of a vehicle stuck for time-to-teleport
+# seconds: the track ends there and a new instance starts, as an annotator would see a new car.
+TELEPORT_STEP_M = 15.0
 
 
 @dataclass
@@ -135,17 +139,19 @@ def overlapping_pairs(anns: pd.DataFrame, sample_key: np.ndarray) -> np.ndarray:
 
 
 def _assign_instances(anns: pd.DataFrame) -> pd.DataFrame:
-    """Sort by (scene, agent, sample); a new instance wherever a track has a gap."""
+    """Sort by (scene, agent, sample); a new instance wherever a track has a gap or a
+    teleport (a step longer than ``TELEPORT_STEP_M``)."""
     anns = anns.sort_values(["scene", "agent", "sample"], kind="stable").reset_index(drop=True)
+    step = np.hypot(np.diff(anns["x"].to_numpy()), np.diff(anns["y"].to_numpy()))
     same = (anns["scene"].to_numpy()[1:] == anns["scene"].to_numpy()[:-1]) & \
            (anns["agent"].to_numpy()[1:] == anns["agent"].to_numpy()[:-1]) & \
-           (np.diff(anns["sample"].to_numpy()) == 1)
+           (np.diff(anns["sample"].to_numpy()) == 1) & (step <= TELEPORT_STEP_M)
     anns["instance"] = np.concatenate([[0], np.cumsum(~same)]) if len(anns) else np.zeros(0, int)
     return anns
 
 
 def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
-                    ego_ids: tuple[str, ...]) -> LocationTracks:
+                    ego_ids: tuple[str, ...], noise_seed: int = 0) -> LocationTracks:
     """Annotate every agent within ``annotation_radius_m`` of the scene's ego at each key frame."""
     boxes = box_centres(fcd)
     frames = scene_frames(boxes, cfg, ego_ids)
@@ -157,6 +163,14 @@ def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
     anns["category"] = anns["type"].map({k: v[0] for k, v in CATEGORIES.items()})
     anns["attribute"] = _attributes(anns, cfg)
     anns = anns.sort_values(["scene", "sample", "agent"], kind="stable").reset_index(drop=True)
+    if cfg.annotation_noise_m > 0:
+        # vehicles that never move keep their exact boxes: jitter would lengthen their path past the
+        # stationary rule's 1 m and make them curvy tracks for the frequency multiplier
+        moves = anns.groupby(["scene", "agent"])["attribute"].transform(lambda a: (a == "vehicle.moving").any())
+        vehicle = (anns["category"].isin(VEHICLE_CATEGORIES) & moves).to_numpy()
+        jitter = np.random.default_rng(noise_seed).normal(0.0, cfg.annotation_noise_m, (int(vehicle.sum()), 2))
+        anns.loc[vehicle, "x"] += jitter[:, 0]
+        anns.loc[vehicle, "y"] += jitter[:, 1]
     # Busy crosswalks: SUMO lets a few boxes overlap; drop the lower-priority one (ped < bike < vehicle).
     pairs = overlapping_pairs(anns, anns["scene"].to_numpy() * cfg.frames_per_scene + anns["sample"].to_numpy())
     prio = anns["type"].map({k: v[1] for k, v in CATEGORIES.items()}).to_numpy()
