@@ -46,8 +46,9 @@ def test_preprocess_writes_scenes_and_report(dataroot, tmp_path, capsys):
     assert report["agents"] == {"VEHICLE": 4, "PEDESTRIAN": 1}  # 2 egos, car, stopped car; ped
     assert report["stationary_vehicles"] == 1
     assert report["dropped"]["scene_without_agents"] == 1
-    # examples: min 1 history + 6 future. scene 1 (10 frames): 3 vehicles x 3 + ped 3; scene 2 (8 frames): ego 1
-    assert report["examples"] == {"VEHICLE": 10, "PEDESTRIAN": 3}
+    # examples: min 1 history + 6 future; each scene's last key frame dropped, as the original.
+    # scene 1 (9 frames): 3 vehicles x 2 + ped 2; scene 2 (7 frames): none
+    assert report["examples"] == {"VEHICLE": 6, "PEDESTRIAN": 2}
     scenes, again, config = read_scene_set(out)
     assert [s.name for s in scenes] == ["scene-0001", "scene-0002"] and scenes[0].map_name == "sumo-town"
     assert config == nuscenes_config() and again == report

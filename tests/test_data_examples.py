@@ -1,6 +1,7 @@
 """Batch builder: standardisation, neighbours per radius, edge values, map patches, augmentation."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ import torch.nn.functional as F
 
 from riskpred.data.config import NODE_TYPE_IDS, DataConfig
 from riskpred.data.examples import ExampleBuilder, ExampleIndex, frequency_multipliers, iterate_batches
-from riskpred.data.maps import MapAtlas, crop_patches
+from riskpred.data.maps import MapAtlas, crop_patches, patch_stretch
 from riskpred.data.scenes import SceneArrays
 from riskpred.data.smoothing import track_states
 
@@ -90,14 +91,41 @@ def test_dynamic_edge_values_ramp_up_and_drop():
     far, near = np.array([150.0, 100.0]), np.array([105.0, 100.0])
     nb = np.array([far if (t < 4 or t >= 10) else near for t in range(T)])
     scene = make_scene([(0, line(100, 100, 0, 0)), (0, nb)], ["PEDESTRIAN", "PEDESTRIAN"])
-    cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=())
-    builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
-    values = []
-    for t in range(3, 11):
-        b = builder.build(example(builder, t=t))
-        v = b.neigh_edge_value["PEDESTRIAN->PEDESTRIAN"]
-        values.append(float(v[0, 0]) if v.shape[1] else 0.0)
-    assert values == [0.0, 0.25, 0.75, 1.0, 1.0, 1.0, 1.0, 0.0]
+    ramps = {}
+    for order in (("PEDESTRIAN",), ("VEHICLE", "PEDESTRIAN")):  # ETH/UCY's NodeType.value 1, nuScenes's 2
+        cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=(), edge_type_order=order)
+        builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
+        values = []
+        for t in range(3, 11):
+            b = builder.build(example(builder, t=t))
+            v = b.neigh_edge_value["PEDESTRIAN->PEDESTRIAN"]
+            values.append(float(v[0, 0]) if v.shape[1] else 0.0)
+        ramps[order] = values
+    # the addition filter (0.25, 0.5, 0.75, 1) over the adjacency value, clamped at 1; removal (1, 0)
+    assert ramps[("PEDESTRIAN",)] == [0.0, 0.25, 0.75, 1.0, 1.0, 1.0, 1.0, 0.0]
+    assert ramps[("VEHICLE", "PEDESTRIAN")] == [0.0, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]
+    assert DataConfig().adjacency_value("PEDESTRIAN") == 2.0 and DataConfig().adjacency_value("VEHICLE") == 1.0
+    with pytest.raises(ValueError, match="edge_type_order"):
+        DataConfig(edge_type_order=("VEHICLE",))
+
+
+def test_augmentation_leaves_neighbours_unrotated_as_the_original():
+    """The original's augmented scene keeps the unaugmented scene graph: the example turns,
+    its neighbours' histories do not (relative to the turned example); rotate_neighbours turns them."""
+    scene = make_scene([(0, line(100, 100, 1, 0)), (0, line(103, 101, 1, 0))], ["PEDESTRIAN"] * 2)
+    edge = "PEDESTRIAN->PEDESTRIAN"
+    out = {}
+    for turn in (False, True):
+        cfg = DataConfig(node_types=("PEDESTRIAN",), map_node_types=(), rotate_neighbours=turn)
+        builder = ExampleBuilder([scene], "PEDESTRIAN", cfg)
+        out[turn] = (builder.build(example(builder)), builder.build(example(builder), rotation_deg=np.array([90.0])))
+    plain, turned = out[False]
+    cur, cur_turned = plain.hist[0, -1, :2], turned.hist[0, -1, :2]
+    torch.testing.assert_close(cur_turned, torch.stack([-cur[1], cur[0]]))
+    raw_nb = plain.neigh_hist_st[edge][0, 0, -1, :2] * 10.0 + cur  # the neighbour's position (radius 10 m)
+    torch.testing.assert_close(turned.neigh_hist_st[edge][0, 0, -1, :2], (raw_nb - cur_turned) / 10.0)
+    rel = plain.neigh_hist_st[edge][0, 0, -1, :2]
+    torch.testing.assert_close(out[True][1].neigh_hist_st[edge][0, 0, -1, :2], torch.stack([-rel[1], rel[0]]))
 
 
 def test_absent_neighbour_history_zero_padded_before_standardising():
@@ -119,12 +147,25 @@ def test_rotated_map_patch_against_hand_rotation():
     heading = torch.tensor([0.0, math.pi / 2, math.pi, -math.pi / 2], dtype=torch.float64)
     patch = crop_patches(atlas, torch.zeros(4, dtype=torch.long), centre, heading, (50, 10, 50, 90))
     assert patch.shape == (4, 3, 100, 100)
-    r = np.arange(100)[:, None] - 10  # forward offset (px)
-    s = np.arange(100)[None, :] - 50  # leftward offset (px)
+    # the original's grid: offset k (i + 1/2) - 1/2 of index i, k = n / (n - 1) x (m - 1) / m
+    k_fwd, k_lat = patch_stretch((50, 10, 50, 90))
+    assert (k_fwd, k_lat) == pytest.approx((180 / 179 * 283 / 284, 100 / 99 * 509 / 510), rel=1e-15)
+    r = k_fwd * (np.arange(100)[:, None] - 10 + 0.5) - 0.5 + 0 * np.arange(100)[None, :]  # forward (px)
+    s = k_lat * (np.arange(100)[None, :] - 50 + 0.5) - 0.5 + 0 * np.arange(100)[:, None]  # leftward (px)
     cx, cy = 200, 210
-    hand = [raster[:, cx + r, cy + s], raster[:, cx - s, cy + r], raster[:, cx - r, cy - s], raster[:, cx + s, cy - r]]
+    hand = [bilinear(raster, cx + r, cy + s), bilinear(raster, cx - s, cy + r), bilinear(raster, cx - r, cy - s),
+            bilinear(raster, cx + s, cy - r)]
     for k in range(4):
         torch.testing.assert_close(patch[k], torch.from_numpy(hand[k]).float() / 255.0, atol=1e-4, rtol=0)
+
+
+def bilinear(raster: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """raster [C, X, Y] at fractional pixels (x, y), inside the raster."""
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    img = raster.astype(np.float64)
+    return ((1 - fx) * (1 - fy) * img[:, x0, y0] + fx * (1 - fy) * img[:, x0 + 1, y0]
+            + (1 - fx) * fy * img[:, x0, y0 + 1] + fx * fy * img[:, x0 + 1, y0 + 1])
 
 
 def test_map_patch_gather_equals_grid_sample_and_handles_several_maps():
@@ -172,17 +213,21 @@ def test_vehicle_batch_map_patch_uses_unrotated_pose():
     plain = builder.build(example(builder, t=8))  # agent at x = 108 m = pixel 324, heading +x
     turned = builder.build(example(builder, t=8), rotation_deg=np.array([90.0]))
     torch.testing.assert_close(plain.map_patch, turned.map_patch)
-    road = plain.map_patch[0, 0]  # rows = raster x - 314 px
-    assert road[:16].abs().max() < 1e-4 and (road[16:] - 1).abs().max() < 1e-4
+    road = plain.map_patch[0, 0]  # row i samples raster x = 324 px + k (i - 10 + 1/2) - 1/2
+    k_fwd = patch_stretch((50, 10, 50, 90))[0]
+    assert road[:15].abs().max() < 1e-4 and (road[16:] - 1).abs().max() < 1e-4
+    torch.testing.assert_close(road[15], torch.full((100,), k_fwd * 5.5 - 0.5 - 5), atol=1e-5, rtol=0)
     # augmentation rotates states but keeps relative geometry
     torch.testing.assert_close(turned.hist_st[0, :, 0], -plain.hist_st[0, :, 1], atol=1e-5, rtol=0)
     torch.testing.assert_close(turned.hist_st[0, :, 1], plain.hist_st[0, :, 0], atol=1e-5, rtol=0)
     torch.testing.assert_close(turned.fut_st[0, :, 1], plain.fut_st[0, :, 0], atol=1e-5, rtol=0)
     heading = turned.hist[0, -1, 6]
     assert heading.item() == pytest.approx(math.pi / 2, abs=1e-6)
+    # neighbours keep their distance only where they turn too (not the original's way)
     nb_plain = plain.neigh_hist_st["VEHICLE->VEHICLE"][0, 0, -1, :2]
-    nb_turn = turned.neigh_hist_st["VEHICLE->VEHICLE"][0, 0, -1, :2]
-    torch.testing.assert_close(nb_turn.norm(), nb_plain.norm())
+    whole = ExampleBuilder([scene], "VEHICLE", dataclasses.replace(cfg, rotate_neighbours=True))
+    nb_turn = whole.build(example(whole, t=8), rotation_deg=np.array([90.0])).neigh_hist_st["VEHICLE->VEHICLE"]
+    torch.testing.assert_close(nb_turn[0, 0, -1, :2].norm(), nb_plain.norm())
     assert turned.rotation_deg.tolist() == [90.0]
 
 

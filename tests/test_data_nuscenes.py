@@ -97,18 +97,33 @@ def test_gap_and_single_annotation_agents_dropped(loaded):
     assert loaded[1]["dropped"]["agent_fewer_than_2_annotations"] == 1
 
 
-def test_stationary_car_frozen_at_first_pose_over_its_own_track(loaded):
+def test_stationary_car_frozen_at_first_pose_to_the_scene_end_and_past_it(loaded, dataroot):
+    """As the original's ``x[0].repeat(max_timesteps + 1)``: a scene's length of frames from its
+    first one (the scene keeps T - 1 key frames, the last dropped); False: over its own track."""
     s = loaded[0]["scene-9001"]
     car = agent(s, "inst0_2")
-    assert s.stationary[car]
-    assert (s.first_frame[car], s.last_frame[car]) == (2, 7)
-    own = s.state[car, 2:8]
+    assert s.stationary[car] and s.num_frames == T - 1
+    assert (s.first_frame[car], s.last_frame[car]) == (2, 2 + T - 2)
+    own = s.state[car, 2:]
     expected_xy = np.array([240.0, 204.0]) - s.origin
-    np.testing.assert_allclose(own[:, :2], np.broadcast_to(expected_xy, (6, 2)), atol=1e-4)
+    np.testing.assert_allclose(own[:, :2], np.broadcast_to(expected_xy, (T - 3, 2)), atol=1e-4)
     np.testing.assert_allclose(own[:, 6], 0.3, atol=1e-6)
     assert (own[:, 2:6] == 0).all() and (own[:, 7] == 0).all()
-    assert np.isnan(s.state[car, :2]).all() and np.isnan(s.state[car, 8:]).all()  # not padded to the scene
+    assert np.isnan(s.state[car, :2]).all()  # not before its first frame
     np.testing.assert_allclose(s.pos_raw[car, 7], [240.25, 204.125])  # raw positions kept unsmoothed
+    assert np.isnan(s.pos_raw[car, 8]).all()
+    own_track, _ = load_nuscenes(dataroot, VERSION, "all", DataConfig(freeze_to_scene_end=False), progress=False)
+    s = next(x for x in own_track if x.name == "scene-9001")
+    assert (s.first_frame[car], s.last_frame[car]) == (2, 7)
+    assert np.isnan(s.state[car, 8:]).all()
+
+
+def test_the_last_key_frame_is_dropped_unless_asked_for(loaded, dataroot):
+    """The original's process_data stops before a scene's last sample."""
+    kept, _ = load_nuscenes(dataroot, VERSION, "all", DataConfig(last_keyframe=True), progress=False)
+    kept = next(x for x in kept if x.name == "scene-9001")
+    assert loaded[0]["scene-9001"].num_frames == T - 1 and kept.num_frames == T
+    assert loaded[0]["scene-9001"].risk_frame.max() == kept.risk_frame.max() == T - 1
 
 
 def test_ego_is_robot_vehicle_from_cam_front_pose(loaded):
@@ -117,7 +132,7 @@ def test_ego_is_robot_vehicle_from_cam_front_pose(loaded):
     assert s.is_robot[ego] and s.is_robot.sum() == 1
     assert s.agent_type[ego] == NODE_TYPE_IDS["VEHICLE"]
     np.testing.assert_allclose(s.size[ego], [4.0, 1.7, 1.5])
-    np.testing.assert_allclose(s.state[ego, :, :2], straight(200, 200, 5, 0, T) - s.origin, atol=1e-4)
+    np.testing.assert_allclose(s.state[ego, :, :2], straight(200, 200, 5, 0, T)[:-1] - s.origin, atol=1e-4)
     np.testing.assert_allclose(s.state[ego, :, 6], 0.1, atol=1e-6)  # unsmoothed heading = pose yaw
     np.testing.assert_allclose(s.state[ego, :, 2], 5.0, atol=1e-4)
 
@@ -153,16 +168,16 @@ def reference_ekf(x, y, heading, speed, dt, noise):
 def test_ekf_smoothing_matches_reference_and_is_sane(loaded):
     s = loaded[0]["scene-9001"]
     truck = agent(s, "inst0_9")
-    raw = NOISY - s.origin
+    raw = NOISY[:-1] - s.origin  # the last key frame dropped
     speed = np.hypot(np.gradient(raw[:, 0], 0.5), np.gradient(raw[:, 1], 0.5))
-    ref = reference_ekf(raw[:, 0], raw[:, 1], np.zeros(T), speed, 0.5, 1.0)
+    ref = reference_ekf(raw[:, 0], raw[:, 1], np.zeros(T - 1), speed, 0.5, 1.0)
     np.testing.assert_allclose(s.state[truck, :, :2], ref[:, :2], atol=1e-3)
     np.testing.assert_allclose(s.state[truck, :, 6], ref[:, 2], atol=1e-5)
     assert not s.stationary[truck]
     np.testing.assert_allclose(s.state[truck, 0, :2], raw[0], atol=1e-4)  # first step = measurement
     assert np.abs(s.state[truck, :, :2] - raw).max() < 1.0  # stays near the measurements
     car = agent(s, "inst0_0")  # a noiseless constant-velocity car passes unchanged
-    np.testing.assert_allclose(s.state[car, :, :2], straight(210, 196, 8, 0, T) - s.origin, atol=1e-3)
+    np.testing.assert_allclose(s.state[car, :, :2], straight(210, 196, 8, 0, T)[:-1] - s.origin, atol=1e-3)
 
 
 def test_derivatives_central_and_causal(dataroot):

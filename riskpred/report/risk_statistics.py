@@ -53,7 +53,8 @@ def _future_speeds(scenes, examples: pd.DataFrame, steps: int) -> np.ndarray:
         agent_row = {a: i for i, a in enumerate(scene.agent_id)}
         agents = np.array([agent_row[a] for a in examples["agent"].to_numpy()[rows]])
         times = examples["t"].to_numpy()[rows].astype(np.int64)[:, None] + np.arange(steps + 1)
-        inside = times < scene.num_frames
+        # a vehicle frozen to the scene's end stays present past it, with the state it has there
+        inside = times <= scene.last_frame[agents][:, None]
         velocity = scene.state[agents[:, None], np.minimum(times, scene.num_frames - 1), 2:4]  # [R, S, 2]
         out[rows] = np.where(inside, np.linalg.norm(velocity, axis=-1), np.nan)
     return out
