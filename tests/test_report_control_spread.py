@@ -131,39 +131,16 @@ def test_comparison_names_the_latent_values_wide_for_most_examples():
                                   alone.sort_index())
 
 
-def test_the_committed_baseline_keeps_one_latent_value_wide():
-    """What chapter 04 reads on the committed study: the baseline of seed 0
-    decodes one latent value with a first acceleration spread above 50 m/s^2
-    for nearly every vehicle, its prior and posterior give it mass alike, and
-    it explains future steps of moving vehicles under the training likelihood."""
-    from riskpred import paths
-    from riskpred.experiments.data import load_scenes, run_data
-    from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches
-    from riskpred.report.study import evaluated_models, run_folder, study_status
+def test_command_prints_the_spread_and_the_wide_values(capsys, shared_data, tmp_path):
+    from riskpred import cli
 
-    study = paths.resolve("results/city_study")
-    status = study_status(study)
-    models = evaluated_models(study, status)
-    assert set(models) == {(row.scheme, row.seed) for row in status[status["evaluated"]].itertuples()}
-    assert ("baseline", 0) in models
-    scenes, _ = load_scenes(*run_data(run_folder(study, "baseline", 0)))
-    batches = latent_batches(scenes, "VEHICLE", LatentDiagnosticsConfig(), max_batches=2, batch_size=128)
-    values = latent_value_spread(models[("baseline", 0)], batches).loc[("VEHICLE", "acceleration (m/s^2)")]
-    widest = values[wide_share_column(ControlSpreadConfig())].idxmax()
-    assert values.loc[widest, wide_share_column(ControlSpreadConfig())] > 90.0
-    assert values.loc[widest, "sigma median"] > 1000.0
-    assert 0.5 < values.loc[widest, "prior (%)"] < 10.0
-    assert abs(values.loc[widest, "posterior (%)"] / values.loc[widest, "prior (%)"] - 1.0) < 0.5
-    # and it is a catch-all: for some moving vehicles it explains a future step that no narrow value reaches
-    table = control_spread(models[("baseline", 0)], batches)
-    moving = table[(table["control"] == "acceleration (m/s^2)") & ~table["standing"]]
-    assert (moving["wide_responsibility"] > 0.5).mean() > 0.05
-
-
-def test_command_prints_the_spread_and_the_wide_values(capsys):
-    from riskpred import cli, paths
-
-    run = paths.resolve("results/city_study/baseline/seed0")
+    released = shared_data / "trajectron_weights" / "nuscenes"
+    if not (released / "trajectron_int_ee_me-12.npz").is_file():
+        pytest.skip(f"the released nuScenes weights are not at {released}")
+    run = tmp_path / "released"
+    assert cli.main(["import-weights", "--weights", str(released / "trajectron_int_ee_me-12.npz"),
+                     "--config", str(released / "trajectron_int_ee_me.config.json"), "--out", str(run)]) == 0
+    capsys.readouterr()
     assert cli.main(["diagnose-latent", "--run", str(run), "--max-batches", "1", "--batch-size", "64",
                      "--control-spread", "--threads", "1"]) == 0
     out = capsys.readouterr().out

@@ -6,7 +6,6 @@ import pandas as pd
 import pytest
 
 from riskpred.report.domain_shift import SHIFT_COLUMNS, released_versus_study
-from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import METADATA_COLUMNS
 
 
@@ -48,11 +47,9 @@ def test_other_data_gives_no_rows_and_a_constant_velocity_mismatch_is_refused():
         released_versus_study(shifted, study)
 
 
-def test_on_the_committed_study_the_baseline_against_itself_is_zero():
-    """The committed study's baseline as if released: every shared example, no difference."""
-    from riskpred import paths
-
-    table = read_results(paths.resolve("results/city_study/baseline/seed0") / RESULT_FILE)
+def test_a_run_against_itself_is_zero_on_every_shared_example():
+    """A study run read as if released: every shared example, no difference."""
+    table = _table("baseline", 0)
     subset = table[table["t"] % 4 == 0]
     frame = released_versus_study(subset, table)
     at3 = subset[subset["horizon_s"] == 3.0].groupby("node_type").size()

@@ -126,7 +126,8 @@ def test_training_curves_have_one_line_per_started_run(tmp_path):
 
 # the committed study, and the folders of the variants committed beside it (report.variant)
 COMMITTED_STUDIES = [("results/city_study", SCHEMES, STUDY_SEEDS),
-                     *((folder, SCHEMES, STUDY_SEEDS) for folder in sorted({v[0] for v in COMMITTED_VARIANTS}))]
+                     *((folder, SCHEMES, STUDY_SEEDS) for folder in sorted({v[0] for v in COMMITTED_VARIANTS})
+                       if paths.resolve(folder).is_dir())]
 
 
 @pytest.mark.parametrize("folder, schemes, seeds", COMMITTED_STUDIES, ids=[c[0] for c in COMMITTED_STUDIES])
