@@ -99,9 +99,9 @@ def test_an_output_folder_the_run_cannot_use(train_args, tmp_path, capsys):
 
 @pytest.mark.parametrize("extra,expected", [
     (["--train-stride", "50"], "--train-split train: 0 VEHICLE training examples in its 1 scene(s) at "
-                               "--train-stride 50 (21 at stride 1); pass a smaller --train-stride"),
+                               "--train-stride 50 (18 at stride 1); pass a smaller --train-stride"),
     (["--eval-stride", "50"], "--test-split test: 0 test examples in its 1 scene(s) at --eval-stride 50 "
-                              "(25 at stride 1); pass a smaller --eval-stride"),
+                              "(20 at stride 1); pass a smaller --eval-stride"),
 ])
 def test_a_run_with_nothing_to_train_or_evaluate_is_refused(extra, expected, train_args, tmp_path, capsys):
     assert cli.main(train_args + extra) == 2
