@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "diagnose_latent",
     "eth_ucy",
     "results_index",
+    "paper_tables",
     "book",
 )
 

@@ -12,14 +12,14 @@ from riskpred.report import BootstrapConfig, build_paper_tables, build_table
 from riskpred.report.claims import PAPER_CLAIMS, Claim, check_claims, paper_sign_agreement
 from riskpred.report.paper_reference import (
     OURS_SOURCE,
-    PAPER_FILE_NAME,
     PAPER_SOURCE,
-    default_paper_path,
+    PAPER_TABLES,
     expected_slices,
     paper_differences,
     paper_tables,
     reference_frame,
     reference_html,
+    write_paper_tables,
 )
 from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS
 
@@ -29,15 +29,28 @@ PAPER_LABELS = {"baseline": "Baseline", "location_risk": "Location-Risk", "non_s
 
 @pytest.fixture(scope="module")
 def paper_path(shared_data: Path) -> Path:
-    path = shared_data.parent / "paper" / PAPER_FILE_NAME
+    path = shared_data.parent / "paper" / "risk-aware-trajectory-prediction.md"
     if not path.is_file():
         pytest.skip(f"the paper's text not found at {path}")
     return path
 
 
 @pytest.fixture(scope="module")
-def paper(paper_path: Path) -> dict[str, pd.DataFrame]:
-    return paper_tables(paper_path)
+def paper() -> dict[str, pd.DataFrame]:
+    """The committed tables, what every chapter reads (no paper text needed)."""
+    return paper_tables()
+
+
+def test_the_committed_tables_are_the_papers_text(paper, paper_path, tmp_path):
+    """riskpred paper-tables on the paper's text writes the committed file byte for byte."""
+    parsed = paper_tables(paper_path)
+    assert list(parsed) == list(paper) == [spec.key for spec in TABLE_SPECS]
+    for key in parsed:
+        pd.testing.assert_frame_equal(paper[key], parsed[key], check_exact=True)
+    from riskpred import cli
+
+    assert cli.main(["paper-tables", "--paper", str(paper_path), "--out", str(tmp_path / "tables.csv")]) == 0
+    assert (tmp_path / "tables.csv").read_bytes() == PAPER_TABLES.read_bytes()
 
 
 def _row_cells(path: Path, key: str, starts: str) -> list[str]:
@@ -208,13 +221,19 @@ def test_synthetic_paper_round_trips(tmp_path):
     assert list(t4.columns) == [(float(h), s) for h in (1, 2, 3, 4) for s in ("all", "L", "H")]
 
 
-def test_default_path_follows_the_environment(tmp_path, monkeypatch):
+def test_tables_round_trip_through_the_csv_and_a_bad_csv_is_named(tmp_path):
     path = _write(tmp_path, _markdown())
-    monkeypatch.setenv("RISKPRED_PAPER", str(path))
-    assert default_paper_path() == path
-    assert paper_tables()["II"].shape == (4, 16)
-    monkeypatch.delenv("RISKPRED_PAPER")
-    assert default_paper_path().name == PAPER_FILE_NAME and default_paper_path().parent.name == "paper"
+    rows = write_paper_tables(path, tmp_path / "tables.csv")
+    assert len(rows) == sum(t.size for t in paper_tables(path).values()) and rows["source"].str.contains("Table").all()
+    again = paper_tables(tmp_path / "tables.csv")
+    for key, table in paper_tables(path).items():
+        pd.testing.assert_frame_equal(again[key], table, check_exact=True)
+    rows.drop(columns="value").to_csv(tmp_path / "bad.csv", index=False)
+    with pytest.raises(ValueError, match=r"bad\.csv: columns \['value'\] missing"):
+        paper_tables(tmp_path / "bad.csv")
+    rows[rows["table"] != "III"].to_csv(tmp_path / "short.csv", index=False)
+    with pytest.raises(ValueError, match=r"short\.csv: no rows of table III"):
+        paper_tables(tmp_path / "short.csv")
 
 
 def test_errors_name_the_file_and_the_place(tmp_path):

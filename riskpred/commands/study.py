@@ -44,9 +44,10 @@ def register(subparsers) -> None:
                         help="folders of study runs trained again with a switch changed (e.g. "
                              "results/city_weights_normalised), each put beside the study's run of its scheme "
                              "and seed at the end of --report (report.variant)")
-    parser.add_argument("--paper", default=None, metavar="MARKDOWN",
-                        help="the paper's text, for its own differences beside each finding of --report "
-                             "(default: $RISKPRED_PAPER, else beside the public data, where present)")
+    parser.add_argument("--paper", default=None, metavar="FILE",
+                        help="the paper's Tables I-IV, for its own differences beside each finding of --report: "
+                             "a csv of riskpred paper-tables or the paper's markdown text (default: the "
+                             "committed riskpred/report/paper_tables.csv)")
     parser.add_argument("--max-runs", type=int, default=None, help="train at most this many runs, then stop")
     parser.add_argument("--schemes", nargs="+", choices=SCHEMES, default=None, metavar="SCHEME",
                         help=f"train only these schemes' runs (default: all; {', '.join(SCHEMES)})")
@@ -116,19 +117,19 @@ def write_report(study_dir: Path, out: str, resamples: int, paper_path: str | No
     ``report.claims``); ``variants`` the folders of ``--variant``."""
     from riskpred.report.bootstrap import BootstrapConfig
     from riskpred.report.claims import SeedNoise
-    from riskpred.report.paper_reference import default_paper_path, paper_tables
+    from riskpred.report.paper_reference import paper_tables
     from riskpred.report.study_report import study_report
 
     if not study_dir.is_dir():
         raise FileNotFoundError(f"--dir: {study_dir} is not a folder; expected the study's run folders")
     if paper_path is not None and not Path(paper_path).is_file():
-        raise FileNotFoundError(f"--paper: {paper_path} is not a file; expected the paper's markdown text")
+        raise FileNotFoundError(f"--paper: {paper_path} is not a file; expected the paper's tables (csv) or its "
+                                "markdown text")
     for folder in variants:
         if not Path(folder).is_dir():
             raise FileNotFoundError(f"--variant: {folder} is not a folder; expected a study run trained again "
                                     "with a switch changed (<scheme>/seed<k>/)")
-    paper_file = Path(paper_path) if paper_path is not None else default_paper_path()
-    paper = paper_tables(paper_file) if paper_file.is_file() else None
+    paper = paper_tables(paper_path)
     text = study_report(study_dir, paths.portable(study_dir), bootstrap=BootstrapConfig(n_resamples=resamples),
                         paper=paper, noise=seed_noise or SeedNoise.POOLED,
                         variants=[(Path(os.path.abspath(folder)), paths.portable(os.path.abspath(folder)))

@@ -1,6 +1,6 @@
 """Sliced evaluation, Tables I-IV and Figures 1-3 from per-example result tables."""
 from riskpred.report.bootstrap import BootstrapConfig, BootstrapResult, paired_bootstrap
-from riskpred.report.paper_reference import default_paper_path, paper_differences, paper_tables, reference_frame
+from riskpred.report.paper_reference import paper_differences, paper_tables, reference_frame
 from riskpred.report.slices import (
     SliceConfig,
     binned_difference,
@@ -26,7 +26,7 @@ __all__ = [
     "location_category", "map_bin_difference", "paired_difference", "per_example", "slice_masks",
     "TABLE_SPECS", "PaperTable", "build_paper_tables", "build_table", "tables_html", "tables_markdown", "to_html",
     "to_markdown",
-    "default_paper_path", "paper_differences", "paper_tables", "reference_frame",
+    "paper_differences", "paper_tables", "reference_frame",
 ]
 from riskpred.report.validation import (  # noqa: E402  the baseline-validation chapter (06)
     EthUcyRun,

@@ -1,8 +1,12 @@
-"""The paper's own Tables I-IV (nuScenes v1.0-trainval), parsed from its markdown text.
+"""The paper's own Tables I-IV (nuScenes v1.0-trainval), committed as data.
 
-These numbers are not computed in this build: they are read from the paper's
-text, so that a results chapter can show them beside ours as a labelled
-reference. Each table in the text is a heading line ``TABLE I`` .. ``TABLE IV``,
+These numbers are not computed in this build: they are the paper's printed
+values, so that a results chapter can show them beside ours as a labelled
+reference. ``PAPER_TABLES`` (``paper_tables.csv`` beside this module, one row per
+printed value with its source) is what every reader gets; ``riskpred
+paper-tables --paper MARKDOWN`` wrote it from the paper's markdown text, and
+``tests/test_report_paper_reference.py`` parses that text again and checks the
+file. Each table in the text is a heading line ``TABLE I`` .. ``TABLE IV``,
 a caption, then a markdown table: a header row whose group headers carry the
 horizon (``Vehicle FDE (m) @1s`` followed by blank cells for the rest of the
 group), a separator row, a slice row (``all | stat | no-stat | $>14m/s$`` or
@@ -34,7 +38,6 @@ from riskpred.report.slices import (
 )
 from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS, PaperTable, TableSpec
 
-PAPER_FILE_NAME = "risk-aware-trajectory-prediction.md"
 PAPER_SOURCE = "paper (nuScenes v1.0-trainval)"  # column label of the paper's values
 OURS_SOURCE = "this build"  # column label of this build's values
 
@@ -42,13 +45,10 @@ _HEADING = re.compile(r"^\s*TABLE\s+([IVX]+)\s*$")
 _HORIZON = re.compile(r"@\s*(\d+(?:\.\d+)?)\s*s\b")
 
 
-def default_paper_path() -> Path:
-    """The paper's markdown text: env ``RISKPRED_PAPER`` (a file), default
-    ``<shared data>/../paper/risk-aware-trajectory-prediction.md``."""
-    env = os.environ.get("RISKPRED_PAPER")
-    if env:
-        return paths.resolve(env)
-    return paths.shared_data().parent / "paper" / PAPER_FILE_NAME
+PAPER_TABLES = Path(__file__).with_name("paper_tables.csv")
+PAPER_CITATION = ("D. Thuremella, L. Ince, L. Kunze: Risk-aware Trajectory Prediction by Incorporating "
+                  "Spatio-temporal Traffic Interaction Analysis")
+_CSV_COLUMNS = ["table", "scheme", "horizon_s", "slice", "value", "source"]
 
 
 def expected_slices(spec: TableSpec) -> tuple[str, ...]:
@@ -175,10 +175,14 @@ def _parse_table(spec: TableSpec, heading_line: int, rows: list[tuple[int, str]]
 
 
 def paper_tables(path: str | os.PathLike | None = None) -> dict[str, pd.DataFrame]:
-    """Tables I-IV of the paper's text, keyed "I" .. "IV", each shaped like ``PaperTable.values``."""
-    path = Path(path) if path is not None else default_paper_path()
+    """Tables I-IV, keyed "I" .. "IV", each shaped like ``PaperTable.values``: from
+    the committed ``PAPER_TABLES`` (default), a csv of that layout, or the paper's
+    markdown text (a ``.md`` file)."""
+    path = Path(path) if path is not None else PAPER_TABLES
     if not path.is_file():
-        raise FileNotFoundError(f"the paper's markdown text was not found at {path} (set RISKPRED_PAPER)")
+        raise FileNotFoundError(f"{path}: not a file; expected the paper's tables (csv) or its markdown text")
+    if path.suffix != ".md":
+        return read_paper_tables(path)
     lines = path.read_text(encoding="utf-8").splitlines()
     blocks = _table_blocks(lines, path)
     out = {}
@@ -188,6 +192,51 @@ def paper_tables(path: str | os.PathLike | None = None) -> dict[str, pd.DataFram
         heading_line, rows = blocks[spec.key]
         out[spec.key] = _parse_table(spec, heading_line, rows, path)
     return out
+
+
+def paper_table_rows(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The long form of ``paper_tables``: one row per printed value (``_CSV_COLUMNS``)."""
+    rows = []
+    for spec in TABLE_SPECS:
+        frame = tables[spec.key]
+        for scheme, values in frame.iterrows():
+            for (horizon, slice_name), value in values.items():
+                rows.append({"table": spec.key, "scheme": scheme, "horizon_s": float(horizon), "slice": slice_name,
+                             "value": float(value), "source": f"{PAPER_CITATION}, Table {spec.key}"})
+    return pd.DataFrame(rows, columns=_CSV_COLUMNS)
+
+
+def read_paper_tables(path: str | os.PathLike) -> dict[str, pd.DataFrame]:
+    """``paper_tables`` from a csv that ``paper_table_rows`` wrote; a missing
+    column, an unknown table, slice or horizon is a ValueError naming the file."""
+    path = Path(path)
+    rows = pd.read_csv(path)
+    missing = [c for c in _CSV_COLUMNS if c not in rows.columns]
+    if missing:
+        raise ValueError(f"{path}: columns {missing} missing; expected {_CSV_COLUMNS}")
+    out = {}
+    for spec in TABLE_SPECS:
+        part = rows[rows["table"] == spec.key]
+        if part.empty:
+            raise ValueError(f"{path}: no rows of table {spec.key}")
+        bad = sorted(set(part["slice"]) - set(expected_slices(spec)))
+        if bad:
+            raise ValueError(f"{path}: table {spec.key} has slices {bad}; expected {list(expected_slices(spec))}")
+        wide = part.pivot(index="scheme", columns=["horizon_s", "slice"], values="value")
+        horizons = sorted(set(part["horizon_s"]))
+        columns = pd.MultiIndex.from_tuples([(h, sl) for h in horizons for sl in expected_slices(spec)],
+                                            names=["horizon_s", "slice"])
+        schemes = ordered_schemes(list(wide.index))
+        out[spec.key] = wide.reindex(index=pd.Index(schemes, name="scheme"), columns=columns).astype(np.float64)
+    return out
+
+
+def write_paper_tables(markdown: str | os.PathLike, out: str | os.PathLike = PAPER_TABLES) -> pd.DataFrame:
+    """Parse the paper's markdown text and write its Tables I-IV as ``out`` (csv,
+    written whole or not at all); returns the rows written."""
+    rows = paper_table_rows(paper_tables(Path(markdown)))
+    paths.atomic_write(Path(out), lambda handle: handle.write(rows.to_csv(index=False).encode()))
+    return rows
 
 
 def reference_frame(ours: PaperTable, paper: pd.DataFrame, label: str = OURS_SOURCE) -> pd.DataFrame:
