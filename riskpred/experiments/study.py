@@ -22,6 +22,14 @@ from riskpred.data.scenes import SceneArrays
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.data import ExperimentData, batch_metadata, experiment_heatmaps, load_experiment_data
 from riskpred.experiments.metric_columns import OFF_ROAD_NODE_TYPE, STANDARD_COLUMNS, DrivableMasks, horizon_columns
+from riskpred.experiments.near_miss import (
+    NEAR_MISS_COLUMNS,
+    NEAR_MISS_NODE_TYPE,
+    VruPositions,
+    near_miss_columns,
+    no_near_miss_columns,
+    step_hits,
+)
 from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
@@ -124,6 +132,7 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
     frames = []
     model = model.to(cfg.device)
     masks = DrivableMasks(scenes)
+    vrus = VruPositions(scenes)
     for node_type in cfg.node_types:
         builder = ExampleBuilder(scenes, node_type, data_config)
         batches = iterate_batches(scenes, node_type, data_config, batch_size=cfg.eval_batch_size,
@@ -138,9 +147,12 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
             cv = constant_velocity(batch, cfg.eval_horizon, data_config.dt)  # [B, T, 2]
             meta = batch_metadata(batch, scenes, heatmaps)
             off_road = (batch.scene_index, scenes, masks) if node_type == OFF_ROAD_NODE_TYPE else None
+            hits = (step_hits(ml, samples, truth, cv, batch.hist[:, -1, :2], batch.scene_index, batch.timestep, vrus)
+                    if node_type == NEAR_MISS_NODE_TYPE else None)
             for horizon_s, h in zip(cfg.horizons_s, steps):
+                near = near_miss_columns(hits, h) if hits is not None else no_near_miss_columns(batch.size)
                 row = {**meta, "horizon_s": np.full(batch.size, horizon_s),
-                       **horizon_columns(ml, samples, truth, cv, h, cfg.best_of, off_road)}
+                       **horizon_columns(ml, samples, truth, cv, h, cfg.best_of, off_road), **near}
                 frames.append(pd.DataFrame(row))
     if not frames:
         raise ValueError(f"evaluate: no test example of {list(cfg.node_types)} in the {len(scenes)} scene(s) with "
@@ -149,7 +161,7 @@ def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[st
     table = pd.concat(frames, ignore_index=True)
     table.insert(0, "seed", cfg.seed)
     table.insert(0, "scheme", cfg.scheme)
-    table = table[list(RESULT_COLUMNS) + ["fde_cv", *STANDARD_COLUMNS]]
+    table = table[list(RESULT_COLUMNS) + ["fde_cv", *STANDARD_COLUMNS, *NEAR_MISS_COLUMNS]]
     return pd.concat([table, slice_labels(table)], axis=1)  # the paper's slices, for readers of the file
 
 

@@ -30,6 +30,9 @@ not required of older tables:
   off_road        share of the samples leaving the drivable area (vehicles;
                   NaN for pedestrians); off_road_ml the same flag for the
                   most-likely path
+  vru_encounter, vru_foreseen, vru_foreseen_ml, vru_foreseen_cv  near misses with
+                  vulnerable road users (``riskpred.experiments.near_miss``; NaN
+                  for pedestrians)
   speed_slice, high_speed, location_category  the paper's slice labels at its
                   thresholds (``riskpred.report.slices.slice_labels``):
                   stat / no-stat, maximum history speed > 14 m/s, L / M / H
