@@ -76,7 +76,8 @@ def test_table_v_counts_encounters_per_category_and_reads_the_rates():
         for i, (weight, path, met, share, cv) in enumerate([(1.0, 5.0, 1.0, 0.4, 1.0), (1.0, 5.0, 0.0, 0.1, 0.0),
                                                             (9.0, 5.0, 1.0, 0.8, 0.0), (9.0, 0.5, 1.0, 1.0, 1.0),
                                                             (9.0, 5.0, np.nan, 0.0, 0.0)]):
-            rows.append({"scheme": scheme, "seed": 0, "node_type": "VEHICLE", "horizon_s": 3.0, "agent": f"a{i}",
+            rows.append({"scheme": scheme, "seed": 0, "node_type": "VEHICLE", "horizon_s": 3.0, "scene": "s", "t": 4,
+                         "agent": f"a{i}",
                          "location_weight": weight, "path_length": path, "max_hist_speed": 5.0,
                          "vru_encounter": met, "vru_foreseen": share, "vru_foreseen_ml": ml_hit if met == 1 else 1.0,
                          "vru_foreseen_cv": cv})
@@ -91,6 +92,13 @@ def test_table_v_counts_encounters_per_category_and_reads_the_rates():
     cv = table.loc[CONSTANT_VELOCITY]
     assert cv.loc["all", "foreseen_ml"] == 0.5 and cv.loc["all", "false_alarm_ml"] == 0.0
     assert np.isnan(cv.loc["all", "foreseen"])
+    # a second seed of the baseline: its rates are pooled, its examples counted once
+    second = pd.DataFrame(rows).query("scheme == 'baseline'").assign(seed=1, vru_foreseen=0.0)
+    pooled = near_miss_table(pd.concat([pd.DataFrame(rows), second])).set_index(["model", "category"])
+    assert pooled.loc[("baseline", "all"), "encounters"] == 2
+    assert pooled.loc[("baseline", "all"), "foreseen"] == pytest.approx(0.3)
+    assert pooled.loc[(CONSTANT_VELOCITY, "all"), "encounters"] == 2
     shown = near_miss_display(near_miss_table(pd.DataFrame(rows)))
     assert list(shown.index) == ["baseline", "location_risk", CONSTANT_VELOCITY]
     assert shown.loc["baseline", ("foreseen (% of samples)", "all")] == 60.0
+    assert shown.loc["baseline", ("encounters", "all")] == 2 and str(shown[("encounters", "all")].dtype) == "Int64"

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from riskpred.report.slices import SliceConfig, slice_masks
+from riskpred.report.slices import EXAMPLE_KEYS, SliceConfig, slice_masks
 
 NEAR_MISS_TABLE_COLUMNS = ("model", "category", "encounters", "apart", "foreseen", "foreseen_ml",
                            "false_alarm", "false_alarm_ml")
@@ -23,12 +23,17 @@ CATEGORIES = ("all", "L", "M", "H")
 
 
 def _rates(rows: pd.DataFrame, model: str, category: str, sampled: str | None, single: str) -> dict:
+    """One row of the table; several seeds of a model are pooled (their rates averaged),
+    the counts are of distinct examples."""
     met, apart = rows["vru_encounter"] == 1, rows["vru_encounter"] == 0
 
     def mean(column, where):
         return float(rows.loc[where, column].mean()) if column and where.any() else float("nan")
 
-    return {"model": model, "category": category, "encounters": int(met.sum()), "apart": int(apart.sum()),
+    def count(where):
+        return int(len(rows.loc[where, list(EXAMPLE_KEYS)].drop_duplicates()))
+
+    return {"model": model, "category": category, "encounters": count(met), "apart": count(apart),
             "foreseen": mean(sampled, met), "foreseen_ml": mean(single, met),
             "false_alarm": mean(sampled, apart), "false_alarm_ml": mean(single, apart)}
 
@@ -72,6 +77,7 @@ def near_miss_display(table: pd.DataFrame) -> pd.DataFrame:
               "foreseen_ml": "foreseen (most likely, %)", "false_alarm": "false alarm (% of samples)",
               "false_alarm_ml": "false alarm (most likely, %)"}
     wide = wide.reindex(index=order, columns=[(m, c) for m in labels for c in CATEGORIES])
+    wide["encounters"] = wide["encounters"].astype("Int64")
     wide.columns = pd.MultiIndex.from_tuples([(labels[m], c) for m, c in wide.columns])
     wide.index.name = None
     return wide
