@@ -11,7 +11,10 @@ ran; only cell metadata and one inserted markdown cell change:
   parameters cell);
 * a figure named in a cell's ``mystnb.figure.name`` gets the executed
   notebook's name in front, so the runs of one notebook under several
-  parameter sets (chapter 03) do not share a Sphinx label; the caption stays.
+  parameter sets (chapter 03) do not share a Sphinx label; the caption stays;
+* a notebook whose metadata holds a title template (``riskpred.title``, e.g.
+  ``"Experiment: {scheme}, seed {seed}"``, filled from the parameters) gets it
+  as its first heading, so that each run of it has a page title of its own.
 """
 from __future__ import annotations
 
@@ -82,6 +85,10 @@ def lay_out(path: Path, source: Path, name: str) -> None:
         figure = cell.get("metadata", {}).get("mystnb", {}).get("figure")
         if figure and figure.get("name") and not figure["name"].startswith(f"{name}-"):
             figure["name"] = f"{name}-{figure['name']}"
+    template = notebook.metadata.get("riskpred", {}).get("title")
+    if template:
+        values = {key: _default(info.get("default", "")) for key, info in declared.items()} | dict(used)
+        _retitle(cells, template.format(**values))
     if last is not None and declared:
         table = nbformat.v4.new_markdown_cell(parameters_table(declared, used))
         table.id = TABLE_TAG  # a fixed cell id: the committed references do not change run to run
@@ -89,3 +96,12 @@ def lay_out(path: Path, source: Path, name: str) -> None:
         cells.insert(last + 1, table)
     notebook.cells = cells
     nbformat.write(notebook, path)
+
+
+def _retitle(cells, title: str) -> None:
+    """Make ``title`` the first level-1 heading of the first markdown cell that has one."""
+    for cell in cells:
+        lines = cell.source.splitlines()
+        if cell.cell_type == "markdown" and lines and lines[0].startswith("# "):
+            cell.source = "\n".join([f"# {title}", *lines[1:]])
+            return

@@ -39,3 +39,17 @@ def test_lay_out_hides_the_parameter_cells_and_shows_one_table(tmp_path):
     before = path.read_text()
     lay_out(path, source, "03_experiment_baseline")  # a second pass changes nothing
     assert path.read_text() == before
+
+
+def test_a_title_template_names_each_run(tmp_path):
+    path, source = _notebooks(tmp_path)
+    for where in (source, path):
+        notebook = nbformat.read(where, as_version=4)
+        notebook.metadata["riskpred"] = {"title": "Experiment: {scheme}, {epochs} epochs"}
+        nbformat.write(notebook, where)
+    lay_out(path, source, "03_experiment_baseline")
+    first = nbformat.read(path, as_version=4).cells[0]
+    assert first.source == "# Experiment: baseline, 12 epochs"  # the used value, else the default
+    before = path.read_text()
+    lay_out(path, source, "03_experiment_baseline")
+    assert path.read_text() == before

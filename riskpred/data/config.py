@@ -64,8 +64,9 @@ class DataConfig:
     derivative: str = "central"  # central (np.gradient, as published) | causal (backward differences)
     ekf_measurement_noise: float = 1.0  # std of every EKF measurement component
     stationary_path_length: float = 1.0  # m: smoothed tracks shorter than this are frozen
-    # the original's process_data freezes such a vehicle over the scene's remaining frames, past its
-    # last annotation (it stays an example and a neighbour to the end); False: over its own frames
+    # the original's process_data freezes such a vehicle for a scene's length of frames from its first
+    # one, past its last annotation and the scene's end (an example and a neighbour to the end, its
+    # last examples with a future past the end); False: over its own frames
     freeze_to_scene_end: bool = True
     # the original's process_data stops before each scene's last key frame (``while sample['next']``);
     # True keeps it (one frame more of examples per scene); the risk heatmaps see every key frame either way
