@@ -124,3 +124,21 @@ def test_the_seed_noise_bound_is_two_standard_errors():
         assert out.loc[0, "ci_high"] < 0  # the interval excludes 0
         assert out.loc[0, "verdict"] == expected
         assert check_claims(tables, claim, noise_factor=ratio - 0.01).loc[0, "verdict"] == "supported"
+
+
+def test_the_answer_table_puts_the_paper_beside_the_city_and_marks_what_is_not_evaluated():
+    from riskpred.report.claims import ANSWER_COLUMNS, PAPER_CLAIMS, answer_table
+    from riskpred.report.paper_reference import paper_tables
+
+    paper = paper_tables()
+    empty = answer_table(paper)
+    assert list(empty.columns) == list(ANSWER_COLUMNS) and len(empty) == len(PAPER_CLAIMS)
+    assert (empty["sample city"] == "not evaluated").all() and (empty["paper (nuScenes)"] != "-").all()
+    first = PAPER_CLAIMS[0]
+    checked = pd.DataFrame([{"claim": first.text, "difference": -0.123, "ci_low": -0.2, "ci_high": -0.05,
+                             "verdict": "supported"}])
+    row = answer_table(paper, checked).iloc[0]
+    assert (row["sample city"], row["95 % interval"], row["verdict"]) == ("-0.12", "[-0.20, -0.05]", "supported")
+    assert row["at"] == "4 s, >14m/s"
+    expected = paper["I"].loc[first.scheme, (4.0, ">14m/s")] - paper["I"].loc["baseline", (4.0, ">14m/s")]
+    assert float(row["paper (nuScenes)"]) == pytest.approx(expected, abs=0.006)

@@ -193,3 +193,31 @@ def seeds_evaluated(results: pd.DataFrame) -> str:
     seeds = results.groupby("scheme")["seed"].unique()
     return "; ".join(f"{scheme} {', '.join(map(str, sorted(seeds[scheme])))}"
                      for scheme in ordered_schemes(seeds.index))
+
+
+ANSWER_COLUMNS = ("finding", "at", "paper (nuScenes)", "sample city", "95 % interval", "verdict")
+
+
+def answer_table(paper: dict[str, pd.DataFrame], checked: pd.DataFrame | None = None,
+                 claims: tuple[Claim, ...] = PAPER_CLAIMS, decimals: int = 2) -> pd.DataFrame:
+    """The chapter's answer, one row per finding of the paper (``ANSWER_COLUMNS``, text
+    for reading): where (horizon and slice), the paper's difference to the baseline in
+    that cell, the study's difference on the sample city with its 95 % interval, and
+    the verdict of ``check_claims`` (``checked``); "not evaluated" where the study has
+    no run of the scheme yet. Differences are scheme minus baseline (m, or nats for
+    Table III: negative is better)."""
+    done = {} if checked is None or checked.empty else checked.set_index("claim").to_dict("index")
+
+    def number(value) -> str:
+        return f"{value:+.{decimals}f}" if np.isfinite(value) else "-"
+
+    rows = []
+    for claim in claims:
+        cell = _paper_cell(paper, claim)
+        row = done.get(claim.text)
+        rows.append({"finding": claim.text, "at": f"{claim.horizon_s:g} s, {claim.slice}",
+                     "paper (nuScenes)": number(cell["paper_difference"]),
+                     "sample city": number(row["difference"]) if row else "not evaluated",
+                     "95 % interval": f"[{number(row['ci_low'])}, {number(row['ci_high'])}]" if row else "",
+                     "verdict": row["verdict"] if row else ""})
+    return pd.DataFrame(rows, columns=list(ANSWER_COLUMNS))
