@@ -448,3 +448,21 @@ def test_speed_shares_count_the_tracks_faster_than_fourteen_metres_per_second():
     assert shares.loc["a", "max speed > 14 m/s"] == pytest.approx(1 / 3)  # 14 m/s itself is not above
     assert shares.loc["all", "max speed > 14 m/s"] == 0.5
     assert shares.loc["all", "max speed = 0 (stationary)"] == 0.25 and shares.loc["all", "vehicle tracks"] == 4
+
+
+def test_a_vehicle_frozen_past_its_scenes_end_stands_there_beside_a_longer_scene():
+    """The original keeps a stationary vehicle a scene's length of frames from its first
+    (DataConfig.freeze_to_scene_end): an example near the end of a short scene gets that
+    position as its future, also where another scene makes the batch tensors longer."""
+    parked = make_scene([(2, line(100, 100, 0, 0, T - 2)), (0, line(150, 100, 1, 0))], ["VEHICLE", "VEHICLE"])
+    short = dataclasses.replace(parked, name="short", state=parked.state[:, :8], pos_raw=parked.pos_raw[:, :8],
+                                last_frame=np.array([2 + 8 - 1, 7]))
+    longer = make_scene([(0, line(300, 100, 1, 0))], ["VEHICLE"], name="long")
+    cfg = DataConfig(node_types=("VEHICLE",), map_node_types=())
+    builder = ExampleBuilder([short, longer], "VEHICLE", cfg)
+    index = builder.index()
+    frozen = index.take(np.flatnonzero((index.scene_index == 0) & (index.agent_index == 0)))
+    assert frozen.timestep.tolist() == [3]  # first + 1 .. last - 6: a future two frames past the scene's end
+    b = builder.build(frozen)
+    assert b.fut_len.tolist() == [6]
+    torch.testing.assert_close(b.fut[0], torch.tensor([[100.0, 100.0]] * 6))

@@ -225,8 +225,8 @@ def _patch_devkit(mp, locations):
 # ----------------------------------------------------------------------------- data of both sides
 
 @dataclass
-class Variant:
-    name: str
+class Both:
+    """The same scenes processed by both codes."""
     pdm: types.ModuleType
     env: object
     oscenes: list  # the original's Scene per name
@@ -334,7 +334,7 @@ def ctx(shared_data):
     _patch_devkit(mp, sorted({s.map_name for s in train}))
     yield types.SimpleNamespace(GeometricMap=GeometricMap, get_node_timestep_data=get_node_timestep_data, hp=hp,
                                 config=config, city=city, train=train, by_name=by_name, order=order, names=names,
-                                nusc=nusc, mp=mp, variants={})
+                                nusc=nusc, mp=mp, processed=None)
     mp.undo()
 
 
@@ -381,9 +381,9 @@ def _pyquaternion_yaw(rotation: np.ndarray) -> np.ndarray:
     return np.array([Quaternion(q).yaw_pitch_roll[0] for q in rotation], dtype=np.float64)
 
 
-def _variant(ctx, name) -> Variant:
-    if name in ctx.variants:
-        return ctx.variants[name]
+def _processed(ctx) -> Both:
+    if ctx.processed is not None:
+        return ctx.processed
     from riskpred.data.examples import frequency_multipliers
 
     pdm = _process_data()
@@ -397,13 +397,13 @@ def _variant(ctx, name) -> Variant:
         offset[rsc.name] = np.round(d.mean(axis=0))
         assert np.abs(d - offset[rsc.name]).max() < 1e-6, (rsc.name, d)
     mults = dict(zip(ctx.order, frequency_multipliers(ctx.train, ctx.config)))
-    ctx.variants[name] = Variant(name, pdm, env, oscenes, rscenes, offset, mults)
-    return ctx.variants[name]
+    ctx.processed = Both(pdm, env, oscenes, rscenes, offset, mults)
+    return ctx.processed
 
 
 # ----------------------------------------------------------------------------- the comparison
 
-def _compare(ctx, variant: Variant, node_type: str, rotation: float = 0.0) -> Comparison:
+def _compare(ctx, variant: Both, node_type: str, rotation: float = 0.0) -> Comparison:
     key = (node_type, rotation)
     if key in variant.examples:
         return variant.examples[key]
@@ -573,8 +573,8 @@ def _compare_maps(ctx, variant, batch, theirs, rows, inputs, keys, rotation):
     return {name: (m, n, len(theirs), first) for name, (m, n, first) in worst.items()}, fingerprints
 
 
-def _both(ctx, variant_name, rotation=0.0):
-    variant = _variant(ctx, variant_name)
+def _both(ctx, rotation=0.0):
+    variant = _processed(ctx)
     return variant, {nt: _compare(ctx, variant, nt, rotation) for nt in TYPES}
 
 
@@ -598,7 +598,7 @@ def _summary(title, comparisons) -> str:
 # ----------------------------------------------------------------------------- the tests
 
 def test_scenes_keep_the_same_keyframes_and_origin(ctx):
-    variant = _variant(ctx, "published")
+    variant = _processed(ctx)
     rows = [(r.name, r.num_frames, o.timesteps, tuple(variant.offset[r.name]))
             for o, r in zip(variant.oscenes, variant.rscenes)]
     print("\n(scene, riskpred frames, original frames, original x_min/y_min - riskpred origin):", rows)
@@ -641,7 +641,7 @@ def test_annotation_headings_are_pyquaternions_yaw(ctx):
 
 def test_examples_as_published_equal_the_originals(ctx):
     """The headline: each code as it is, every example and tensor."""
-    _, comparisons = _both(ctx, "published")
+    _, comparisons = _both(ctx)
     print("\n" + _summary("as published", comparisons))
     problems = []
     for nt, c in comparisons.items():
@@ -668,7 +668,7 @@ def test_examples_as_published_equal_the_originals(ctx):
 def test_example_tensors_match(ctx):
     """History, future, their standardised forms, present rows, neighbour sets and standardised histories,
     for the examples both codes have, the ego's included."""
-    _, comparisons = _both(ctx, "published")
+    _, comparisons = _both(ctx)
     print("\n" + _summary("as published", comparisons))
     problems = []
     for nt, c in comparisons.items():
@@ -684,7 +684,7 @@ def test_example_tensors_match(ctx):
 
 
 def test_stationary_vehicles_last_as_long_as_in_the_original(ctx):
-    variant, comparisons = _both(ctx, "published")
+    variant, comparisons = _both(ctx)
     c = comparisons["VEHICLE"]
     stationary = {(r.name, a) for r in variant.rscenes for a, s in zip(r.agent_id, r.stationary) if s}
     unexplained = [k for k in c.only_original if (k[0], k[2]) not in stationary]
@@ -703,7 +703,7 @@ def test_stationary_vehicles_last_as_long_as_in_the_original(ctx):
 
 
 def test_edge_values_match(ctx):
-    _, comparisons = _both(ctx, "published")
+    _, comparisons = _both(ctx)
     problems = []
     for nt, c in comparisons.items():
         for other, pairs in c.edge_pairs.items():
@@ -727,7 +727,7 @@ def test_edge_values_match(ctx):
 
 
 def test_map_rasters_match(ctx):
-    variant = _variant(ctx, "published")
+    variant = _processed(ctx)
     bad = []
     for o, r in zip(variant.oscenes, variant.rscenes):
         for nt, ours in (("VEHICLE", r.map_vehicle), ("PEDESTRIAN", r.map_pedestrian)):
@@ -739,7 +739,7 @@ def test_map_rasters_match(ctx):
 
 
 def test_map_patches_match(ctx):
-    _, comparisons = _both(ctx, "published")
+    _, comparisons = _both(ctx)
     maps = comparisons["VEHICLE"].maps
     inputs = maps["map_patch (original crop of riskpred raster)"]
     assert inputs[1] == 0, f"the original's crop of riskpred's raster at riskpred's pose differs: {inputs}"
@@ -776,7 +776,7 @@ def _sampling_offsets(ctx) -> str:
 
 
 def test_neighbour_order_matches(ctx):
-    _, comparisons = _both(ctx, "published")
+    _, comparisons = _both(ctx)
     orders = {nt: (c.order_differs, c.order_first) for nt, c in comparisons.items()}
     assert not any(n for n, _ in orders.values()), (
         f"neighbour slots in a different order (count, first: example, edge, original order, riskpred order): "
@@ -787,7 +787,7 @@ def test_neighbour_order_matches(ctx):
 
 
 def test_frequency_multipliers_match(ctx):
-    variant = _variant(ctx, "published")
+    variant = _processed(ctx)
     rows, bad = 0, []
     for o, r in zip(variant.oscenes, variant.rscenes):
         rid = {a: j for j, a in enumerate(r.agent_id)}
@@ -806,14 +806,14 @@ def test_frequency_multipliers_match(ctx):
 def test_augmented_examples_match(ctx):
     """The original's augment_scene at AUG_DEG against build(rotation_deg=AUG_DEG):
     the node's own tensors; the map patch stays that of the unrotated pose in both."""
-    _, comparisons = _both(ctx, "published", AUG_DEG)
+    _, comparisons = _both(ctx, AUG_DEG)
     print("\n" + _summary(f"rotated by {AUG_DEG} degrees", comparisons))
     problems = []
     for nt, c in comparisons.items():
         problems += [f"{nt} {p}" for p in c.checks.failures(["first_history_index", "hist rows", f"{nt} hist",
                                                               f"{nt} fut"])]
     # the map patch of a rotated example is its unrotated pose's, in both codes
-    _, unrotated = _both(ctx, "published")
+    _, unrotated = _both(ctx)
     fingerprints, plain = comparisons["VEHICLE"].fingerprints, unrotated["VEHICLE"].fingerprints
     assert fingerprints and set(fingerprints) == set(plain)
     for side, code in enumerate(("riskpred", "original")):
@@ -825,7 +825,7 @@ def test_augmented_examples_match(ctx):
 
 
 def test_augmented_neighbours_match(ctx):
-    _, comparisons = _both(ctx, "published", AUG_DEG)
+    _, comparisons = _both(ctx, AUG_DEG)
     problems = []
     for nt, c in comparisons.items():
         problems += [f"{nt} {p}" for p in c.checks.failures([f"{nt}->"])]

@@ -13,29 +13,19 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-import numpy as np
-
 from riskpred.notices import describe, warn
 from riskpred.paths import atomic_write_json
 
-from .config import NODE_TYPE_IDS, DataConfig
+from .config import DataConfig
+from .examples import example_index
 from .scenes import SCHEMA_VERSION, SceneArrays, load_scene, save_scene
 
 
 def count_examples(scenes: Sequence[SceneArrays], config: DataConfig, min_history: Optional[int] = None,
                    min_future: Optional[int] = None) -> dict:
     """Examples per node type (no frequency multiplier), as ExampleBuilder.index."""
-    min_h = config.min_history if min_history is None else min_history
-    min_f = config.prediction_horizon if min_future is None else min_future
-    out = {}
-    for node_type in config.node_types:
-        total = 0
-        for s in scenes:
-            rows = (s.agent_type == NODE_TYPE_IDS[node_type]) & (config.include_robot | ~s.is_robot)
-            last_t = np.minimum(s.last_frame[rows] - min_f, s.num_frames - 1)  # see example_index
-            total += int(np.maximum(last_t - s.first_frame[rows] - min_h + 1, 0).sum())
-        out[node_type] = total
-    return out
+    return {node_type: len(example_index(scenes, node_type, config, min_history, min_future))
+            for node_type in config.node_types}
 
 
 def write_scene_set(out_dir: str | Path, scenes: Sequence[SceneArrays], report: dict, config: DataConfig,

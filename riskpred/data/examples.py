@@ -124,6 +124,9 @@ class ExampleBuilder:
         for k, s in enumerate(self.scenes):
             rows = slice(self.agent_offset[k], self.agent_offset[k] + s.num_agents)
             state[rows, :s.num_frames] = s.state
+            # a vehicle frozen past its scene's end (DataConfig.freeze_to_scene_end) stands where it is
+            past = np.flatnonzero(s.last_frame >= s.num_frames) + self.agent_offset[k]
+            state[past, s.num_frames:] = state[past, s.num_frames - 1:s.num_frames]
             pos_raw[rows, :s.num_frames] = s.pos_raw
             members[k, :s.num_agents] = np.arange(self.agent_offset[k], self.agent_offset[k] + s.num_agents)
 
@@ -136,8 +139,6 @@ class ExampleBuilder:
         self.agent_type = torch.as_tensor(cat("agent_type").astype(np.int64))
         self.first = torch.as_tensor(cat("first_frame").astype(np.int64))
         self.last = torch.as_tensor(cat("last_frame").astype(np.int64))
-        # each agent's scene's last frame: a frozen vehicle present past it has the state it had there
-        self.scene_end = torch.as_tensor(np.repeat([s.num_frames - 1 for s in self.scenes], sizes).astype(np.int64))
         self.map_names = tuple(sorted({s.map_name for s in self.scenes}))
         self.scene_map_index = torch.as_tensor([self.map_names.index(s.map_name) for s in self.scenes],
                                                dtype=torch.long)
@@ -164,7 +165,7 @@ class ExampleBuilder:
         """States [..., 8] and presence [...] of ``agents`` at ``times`` (same shape)."""
         safe_agent = agents.clamp(min=0)
         present = (agents >= 0) & (times >= self.first[safe_agent]) & (times <= self.last[safe_agent])
-        values = self.state[safe_agent, torch.minimum(times.clamp(min=0), self.scene_end[safe_agent])]
+        values = self.state[safe_agent, times.clamp(0, self.state.shape[1] - 1)]
         return torch.where(present[..., None], values, torch.zeros_like(values)), present
 
     def build(self, examples: ExampleIndex, rotation_deg: Optional[np.ndarray] = None) -> Batch:

@@ -29,7 +29,7 @@ from .scenes import (
     kept_observations,
     on_frame_grid,
 )
-from .smoothing import track_states
+from .smoothing import frozen_last_frames, track_states
 
 TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose",
           "log", "scene", "sample", "sample_data", "sample_annotation", "map")
@@ -309,11 +309,13 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
     agent_type = sub["type"].to_numpy()[first_row].astype(np.int8)
     is_robot = sub["robot"].to_numpy()[first_row].astype(bool)
     is_vehicle = agent_type == NODE_TYPE_IDS["VEHICLE"]
-    first, last = first[keep], last[keep]  # track_states extends ``last`` of frozen vehicles
+    first, last = first[keep], last[keep]
     state, stationary, curvature, track_len = track_states(
         xy - origin, heading, first, last, is_vehicle, is_vehicle & ~is_robot, config.dt,
         config.derivative, config.ekf_measurement_noise, config.stationary_path_length,
         config.freeze_to_scene_end)
+    if config.freeze_to_scene_end:
+        last = frozen_last_frames(first, last, stationary, num_frames)
 
     vehicle_map = pedestrian_map = None
     if nusc_map is not None:

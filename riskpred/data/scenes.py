@@ -53,6 +53,12 @@ class SceneArrays:
         return int(self.state.shape[1])
 
     @property
+    def record_frames(self) -> int:
+        """Key frames the scene's records span: the scene arrays' and the risk rows', which
+        keep every key frame (``DataConfig.last_keyframe``)."""
+        return max(self.num_frames, int(self.risk_frame.max(initial=-1)) + 1)
+
+    @property
     def num_agents(self) -> int:
         return int(self.state.shape[0])
 

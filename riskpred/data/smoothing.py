@@ -155,9 +155,8 @@ def track_states(xy: np.ndarray, heading: np.ndarray, first: np.ndarray, last: n
     Rows with ``smooth`` (non-ego vehicles) go through the bicycle EKF; a smoothed
     track shorter than ``stationary_length`` m is frozen at its first position and
     heading over its own frames, or with ``freeze_to_end`` as the original's
-    ``x[0].repeat(T)``: over every frame from its first to T - 1, and ``last`` (updated
-    in place) becomes first + T - 1, past the scene's end, so that examples near the
-    end still have a future (it stays where it stands).
+    ``x[0].repeat(T)`` over every frame from its first to T - 1 (the original keeps it
+    T frames from its first, past the scene's end: ``frozen_last_frames``).
     Returns state [A, T, 8] float32 (x, y, vx, vy, ax, ay, heading, heading_rate;
     pedestrians have 0 in the last two), stationary [A], curvature [A], track path
     length [A] (m; 0 for unsmoothed rows).
@@ -189,7 +188,6 @@ def track_states(xy: np.ndarray, heading: np.ndarray, first: np.ndarray, last: n
             after = np.arange(frames)[None, :] >= first[frozen, None]  # [S, T]
             for dense in (x, y, psi):
                 dense[frozen] = np.where(after, dense[frozen, first[frozen]][:, None], np.nan)
-            last[frozen] = first[frozen] + frames - 1
     vx, vy = derivative(x, dt, mode), derivative(y, dt, mode)
     state = np.stack([x, y, vx, vy, derivative(vx, dt, mode), derivative(vy, dt, mode),
                       psi, angle_derivative(psi, dt, mode)], axis=-1)  # [A, T, 8]
@@ -197,3 +195,11 @@ def track_states(xy: np.ndarray, heading: np.ndarray, first: np.ndarray, last: n
     state[~is_vehicle, :, 6:] = 0.0
     state[~present] = np.nan
     return state.astype(np.float32), stationary, curvature, path
+
+
+def frozen_last_frames(first: np.ndarray, last: np.ndarray, stationary: np.ndarray, frames: int) -> np.ndarray:
+    """Last frame [A] of each track under the original's freeze: a stationary vehicle
+    lasts ``frames`` frames from its first (``x[0].repeat(max_timesteps + 1)``), past
+    the scene's end, so that its examples near the end still have a future (it stays
+    where it stands); every other track ends at its ``last``."""
+    return np.where(stationary, first + frames - 1, last)

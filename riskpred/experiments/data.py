@@ -248,10 +248,8 @@ def location_heatmaps(scenes: Sequence[SceneArrays], extents: dict[str, tuple[fl
     for map_name, group in sorted(by_map.items()):
         if map_name not in extents:
             raise ValueError(f"map {map_name!r} of scene {group[0].name} has no extent; known: {sorted(extents)}")
-        # a frame id unique over the scenes of this map: scene offset + frame (the risk rows may
-        # hold a key frame past the scene arrays' last: see DataConfig.last_keyframe)
-        spans = [max(s.num_frames, int(s.risk_frame.max(initial=-1)) + 1) for s in group[:-1]]
-        offsets = np.cumsum([0] + spans)
+        # a frame id unique over the scenes of this map: scene offset + frame
+        offsets = np.cumsum([0] + [s.record_frames for s in group[:-1]])
         frame_id = np.concatenate([s.risk_frame.astype(np.int64) + o for s, o in zip(group, offsets)])
         xy = np.concatenate([s.risk_xy for s in group])  # [M, 2] global
         role = np.concatenate([s.risk_role for s in group])

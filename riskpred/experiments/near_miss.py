@@ -48,9 +48,8 @@ class VruPositions:
             s = self.scenes[index]
             vru = s.risk_role == ROLE_VRU
             frames, xy = s.risk_frame[vru].astype(np.int64), s.risk_xy[vru] - s.origin
-            span = max(s.num_frames, int(frames.max(initial=-1)) + 1)
-            per_frame = np.bincount(frames, minlength=span)
-            out = np.full((span, max(int(per_frame.max(initial=0)), 1), 2), np.nan)
+            per_frame = np.bincount(frames, minlength=s.record_frames)
+            out = np.full((s.record_frames, max(int(per_frame.max(initial=0)), 1), 2), np.nan)
             order = np.argsort(frames, kind="stable")
             slot = np.arange(len(order)) - np.repeat(np.cumsum(per_frame) - per_frame, per_frame)
             out[frames[order], slot] = xy[order]

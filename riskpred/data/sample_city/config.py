@@ -122,8 +122,8 @@ class SampleCityConfig:
     step_length_s: float = 0.25  # SUMO integration step; fcd is written at 2 Hz
     # SUMO's --lanechange.duration: a lane change moves the vehicle sideways over this many
     # seconds, as a real one takes; SUMO's default, 0, jumps a lane width within one step, and the
-    # city keeps it: with 3 s (or the sublane model) the braking contrast between high- and
-    # low-risk locations that tests/test_sample_city.py asserts disappears
+    # city keeps it: the seed-0 city built with 3 s fails the braking band of tests/test_sample_city.py
+    # (high-risk locations brake no more than low-risk ones)
     lane_change_duration_s: float = 0.0
     # std (m, per axis) of the noise added to the box centre of every annotation of a vehicle that
     # moves within the scene, as annotated boxes jitter; with SUMO's exact positions (0) a stopped
