@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "eth_ucy",
     "results_index",
     "paper_tables",
+    "evaluate_nuscenes",
     "book",
 )
 

@@ -212,23 +212,50 @@ def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, ou
     result = train_scheme(data.train_scenes, heatmaps, cfg, out_dir / "checkpoints", progress=progress,
                           tensorboard_dir=tensorboard_dir, commit=commit, partial_every=partial_every)
     model, _ = load_model(out_dir, device=cfg.device)
+    return evaluate_into(model, data, heatmaps, cfg, out_dir, progress, {
+        "epoch_losses": result.epoch_losses, "training_segments": result.segments, **commit})
+
+
+def evaluate_checkpoint(dataroot: str | None, version: str, model_dir: Path, cfg: ExperimentConfig, out_dir: Path,
+                        progress: bool = True, city_seed: int = 0, train_split: str | None = None,
+                        test_split: str | None = None) -> dict:
+    """Evaluate the trained or imported model in ``model_dir`` (``load_model``:
+    its newest epoch) on the test split as ``run_experiment`` evaluates a run it
+    trained, and write the same files to ``out_dir``: the per-example table
+    (``RESULT_FILE``), ``metrics.json`` (naming the checkpoint), ``config.json``
+    and the heatmaps of the train split that give the slices. ``cfg.model`` is
+    replaced by the model's own configuration."""
+    out_dir = Path(out_dir)
+    commit = source_commit(outputs=out_dir)
+    model, checkpoint = load_model(model_dir, device=cfg.device)
+    cfg = dataclasses.replace(cfg, model=model.cfg)
+    data = load_experiment_data(dataroot, version, city_seed, train_split, test_split)
+    check_examples(data, cfg)
+    heatmaps = experiment_heatmaps(data, path=out_dir / "heatmaps.npz")
+    return evaluate_into(model, data, heatmaps, cfg, out_dir, progress,
+                         {"checkpoint": paths.portable(checkpoint), **commit})
+
+
+def evaluate_into(model: Trajectron, data: ExperimentData, heatmaps: dict[str, RiskHeatmap], cfg: ExperimentConfig,
+                  out_dir: Path, progress: bool = True, record: dict | None = None) -> dict:
+    """``evaluate`` on ``data``'s test split, then ``RESULT_FILE``, ``metrics.json``
+    (the summary, what the evaluation cost, the data, the command line and
+    ``record``: what the caller knows of the model) and ``config.json`` in ``out_dir``."""
     started = time.perf_counter()
     table = evaluate(model, data.test_scenes, heatmaps, cfg, progress=progress)
-    # what the evaluation cost, beside the training segments' seconds, and the CPU numerics it ran with
-    # (riskpred.numerics: set, the floats are those of any AVX2 or AVX-512 machine); metadata only
+    # what the evaluation cost, and the CPU numerics it ran with (riskpred.numerics: set, the floats
+    # are those of any AVX2 or AVX-512 machine); metadata only
     evaluation = {"seconds": round(time.perf_counter() - started, 3), "device": str(cfg.device),
                   "torch_threads": torch.get_num_threads(),
                   "examples": int((table["horizon_s"] == cfg.horizons_s[0]).sum()),
                   "numerics": {name: os.environ.get(name) for name in PORTABLE_CPU_NUMERICS}}
     write_results(table, out_dir / RESULT_FILE)
     metrics = summary_metrics(table)
-    metrics.update({"epoch_losses": result.epoch_losses, "most_likely_mode": cfg.most_likely_mode,
-                    "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,
+    metrics.update({"most_likely_mode": cfg.most_likely_mode, "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,
                     "dataroot": paths.portable(data.root), "version": data.version,
                     "train_split": data.train_split, "test_split": data.test_split,
                     "train_scenes": len(data.train_scenes), "test_scenes": len(data.test_scenes),
-                    "training_segments": result.segments, "evaluation": evaluation, **commit,
-                    "command": command_line()})
+                    "evaluation": evaluation, **(record or {}), "command": command_line()})
     atomic_write_json(out_dir / "metrics.json", metrics)
     atomic_write_json(out_dir / "config.json", {"experiment": cfg.to_dict(), "data": nuscenes_config().to_dict()})
     return metrics
