@@ -11,7 +11,10 @@ prediction, ``most_likely_z``, is deterministic given the checkpoint and the
 CPU numerics: the study is evaluated with ``--portable-numerics``, the
 capped code the tests run). The
 committed variants beside the study (``report.variant``) are checked as its
-runs, and each must differ from its study run in its one switch alone. Runs
+runs, and each must differ from its study run in its one switch alone. So
+are the released models' evaluations on the same test split
+(``results/city_released``, ``riskpred evaluate-nuscenes``), whose committed
+checkpoint must be the import of the published weights. Runs
 still in training are checked by ``tests/test_report_study.py``; while no run
 is evaluated the parametrised tests here have no cases.
 """
@@ -22,6 +25,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from riskpred import paths
 from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
@@ -44,13 +48,32 @@ VARIANT_SPECS = [(run_folder(paths.resolve(spec[0]), *spec[1:3]), spec) for spec
                  if run_folder(paths.resolve(spec[0]), *spec[1:3]).is_dir()]
 VARIANTS = [run for run, _ in VARIANT_SPECS]
 # the study's evaluated runs, then the evaluated variants beside it (report.variant)
+RELEASED = paths.resolve("results/city_released")
+RELEASED_RUNS = sorted(folder for folder in RELEASED.glob("*") if (folder / "metrics.json").is_file())
 EVALUATED = ([run_folder(STUDY, row.scheme, row.seed) for row in study_status(STUDY).itertuples() if row.evaluated]
-             + [run for run in VARIANTS if run_evaluated(run)])
+             + [run for run in VARIANTS if run_evaluated(run)] + RELEASED_RUNS)
 AUDIT_STRIDE = 20  # test batches 0, 20, 40, ... of each node type: a few hundred examples per run
 
 
 def _id(run) -> str:
     return f"{run.parents[1].name}/{run.parent.name}/{run.name}"
+
+
+@pytest.mark.parametrize("run", RELEASED_RUNS, ids=[_id(r) for r in RELEASED_RUNS])
+def test_committed_released_checkpoint_is_the_import_of_the_published_weights(run, tmp_path):
+    from riskpred.data.public import missing_public_data
+    from riskpred.training.checkpoints import load_model
+    from riskpred.training.import_weights import import_released, released_files
+
+    missing = missing_public_data(["weights"])
+    if missing:
+        pytest.skip(missing)
+    import_released(*released_files(paths.shared_data() / "trajectron_weights", run.name), tmp_path / "imported")
+    imported, _ = load_model(tmp_path / "imported")
+    committed, _ = load_model(run)
+    assert imported.cfg == committed.cfg
+    for key, value in imported.state_dict().items():
+        assert torch.equal(value, committed.state_dict()[key]), f"{_id(run)}: {key}"
 
 
 @pytest.mark.parametrize("run", EVALUATED, ids=[_id(r) for r in EVALUATED])

@@ -40,6 +40,7 @@ import torch
 from riskpred.data.batch import Batch
 from riskpred.model.latent import all_one_hot
 from riskpred.model.trajectron import Trajectron, future_targets
+from riskpred.report.slices import STANDING_SPEED_MPS
 
 # the decoder's two controls per dynamics model (riskpred.model.dynamics), in output order
 CONTROL_NAMES = {"Unicycle": ("heading rate (rad/s)", "acceleration (m/s^2)"),
@@ -58,7 +59,7 @@ class ControlSpreadConfig:
     is five g, 50 rad/s eight turns a second, 50 m/s a walker at 180 km/h."""
 
     wide: float = 50.0
-    standing_speed: float = 0.5  # m/s: an example whose history speed never exceeds this is "standing"
+    standing_speed: float = STANDING_SPEED_MPS  # m/s: a history never faster than this is "standing"
     seed: int = 0  # the controls drawn and fed back when the training likelihood is decoded (same for every model)
 
     def __post_init__(self) -> None:

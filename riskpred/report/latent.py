@@ -34,6 +34,7 @@ from riskpred.metrics import fde_most_likely
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.latent import entropy
 from riskpred.model.trajectron import Trajectron
+from riskpred.report.slices import STANDING_SPEED_MPS
 
 DIAGNOSTIC_COLUMNS = ("node_type", "max_hist_speed", "standing", "prior_entropy", "prior_max",
                       "log_likelihood", "saturated", "fde_most_likely_z", "fde_full_dist_mode", "fde_cv")
@@ -44,7 +45,7 @@ class LatentDiagnosticsConfig:
     """What :func:`latent_diagnostics` measures."""
 
     horizon: int = 6  # predicted steps; the FDE is at the last one (6 steps = 3 s at 2 Hz)
-    standing_speed: float = 0.5  # m/s: an example whose history speed never exceeds this is "standing"
+    standing_speed: float = STANDING_SPEED_MPS  # m/s: a history never faster than this is "standing"
     seed: int = 0  # the decoder's control samples inside the training log-likelihood (the same for every model)
 
     def __post_init__(self) -> None:

@@ -23,6 +23,9 @@ from riskpred.risk.weights import SCHEMES
 
 EXAMPLE_KEYS = ("node_type", "scene", "t", "agent", "horizon_s")
 METADATA_COLUMNS = ("map_name", "x", "y", "path_length", "max_hist_speed", "location_weight")
+# m/s: an example whose history speed never exceeds this has a "standing" history (the latent and control
+# diagnostics and the comparison with the released models split vehicles by it); the rest are "moving"
+STANDING_SPEED_MPS = 0.5
 SPEED_SLICES = ("all", "stat", "no-stat", ">14m/s")
 VEHICLE_LOCATION_SLICES = ("all", "L", "M", "H")
 PEDESTRIAN_LOCATION_SLICES = ("all", "L", "H")
