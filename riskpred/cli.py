@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "results_index",
     "paper_tables",
     "evaluate_nuscenes",
+    "check_book",
     "book",
 )
 

@@ -99,7 +99,7 @@ def test_difference_by_bin_figure_3():
     assert isinstance(fig, Figure)
     bars = next(c for c in fig.axes[0].containers if isinstance(c, BarContainer))
     assert np.allclose([b.get_height() for b in bars.patches], [-0.1, -0.1, -0.1])
-    assert [t.get_text() for t in fig.axes[0].texts] == ["n=1", "n=1", "n=1"]
+    assert [t.get_text() for t in fig.axes[0].texts] == ["1", "1", "1"]
 
 
 def test_figure_3_has_its_three_panels_and_names_a_missing_scheme():
@@ -107,14 +107,16 @@ def test_figure_3_has_its_three_panels_and_names_a_missing_scheme():
     boot = BootstrapConfig(n_resamples=100)
     fig = plot_figure_3(results, (1.0, 3.25, 5.5, 10.0), (0.0, 7.0, 14.0, 25.0), bootstrap=boot)
     assert len(fig.axes) == 3
-    assert [ax.get_title() for ax in fig.axes] == ["Vehicle: difference by max_hist_speed",
-                                                   "Vehicle: difference by location_weight",
-                                                   "Pedestrian: difference by location_weight"]
+    assert [ax.get_title() for ax in fig.axes] == ["Vehicle: non_stationary − baseline",
+                                                   "Vehicle: location_risk − baseline",
+                                                   "Pedestrian: location_risk − baseline"]
+    assert [ax.get_xlabel() for ax in fig.axes] == ["maximum history speed (m/s)", "location weight",
+                                                    "location weight"]
     bars = next(c for c in fig.axes[0].containers if isinstance(c, BarContainer))
     assert np.allclose([b.get_height() for b in bars.patches], 0.05)
     fig = plot_figure_3(results[results["scheme"] != "non_stationary"], bootstrap=boot)
     assert [t.get_text() for t in fig.axes[0].texts] == ["no non_stationary run"]
-    assert fig.axes[1].get_title() == "Vehicle: difference by location_weight"
+    assert fig.axes[1].get_title() == "Vehicle: location_risk − baseline"
 
 
 def test_figure_1c_has_a_map_per_row_and_a_location_risk_scheme_per_column(heatmap):
@@ -130,3 +132,22 @@ def test_figure_1c_has_a_map_per_row_and_a_location_risk_scheme_per_column(heatm
     assert titles == ["location_risk vs baseline, north"]
     fig = plot_figure_1c(one[one["scheme"] != "location_risk"], {"north": heatmap})
     assert [t.get_text() for t in fig.axes[0].texts] == ["no location-risk run"]
+
+
+def test_every_figure_is_drawn_at_the_books_width_with_readable_text(heatmap):
+    """At the width the book shows it (report.figure_style), no text below MIN_FONT_PT."""
+    from riskpred.report.figure_style import MIN_FONT_PT, TEXT_WIDTH_IN, smallest_text_pt
+
+    results = known_results()
+    boot = BootstrapConfig(n_resamples=50)
+    figures = {
+        "1c": plot_figure_1c(results, {"north": heatmap, "south": heatmap}),
+        "2": plot_figure_2(results),
+        "3": plot_figure_3(results, (1.0, 3.25, 5.5, 10.0), (0.0, 7.0, 14.0, 25.0), bootstrap=boot),
+        "heatmaps": plot_paper_heatmaps({"a": heatmap, "b": heatmap, "c": heatmap}),
+        "heatmap": plot_heatmap(heatmap),
+    }
+    for name, fig in figures.items():
+        width, _ = fig.get_size_inches()
+        assert width <= TEXT_WIDTH_IN + 1e-9, f"figure {name}: {width} in wide"
+        assert smallest_text_pt(fig) >= MIN_FONT_PT, f"figure {name}: text of {smallest_text_pt(fig)} pt"

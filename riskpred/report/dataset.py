@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 
 from riskpred.data.config import NODE_TYPE_IDS, DataConfig, nuscenes_config
 from riskpred.data.scenes import SceneArrays
+from riskpred.report.figure_style import page_figure
 
 HIGH_SPEED_MPS = 14.0
 
@@ -123,21 +124,25 @@ def frequency_multiplier_summary(scenes: Sequence[SceneArrays], config: DataConf
     return table
 
 
-def plot_track_speeds(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS, bins: int = 40) -> Figure:
+def plot_track_speeds(tracks: pd.DataFrame, high_speed: float = HIGH_SPEED_MPS, bins: int = 40,
+                      top_quantile: float = 0.999) -> Figure:
     """Histogram of per-track maximum vehicle speed; stationary tracks (exactly
-    0) in their own bar, the high-speed range shaded."""
-    fig = Figure(figsize=(7.0, 3.6))
-    ax = fig.subplots()
+    0) in their own bar, the high-speed range shaded. The axis ends at the
+    ``top_quantile`` of the moving tracks' speeds (a few tracks with a jump in
+    their boxes would stretch it to tens of m/s): faster tracks are counted in
+    the last bar, as the legend says."""
+    fig, (ax,) = page_figure(1, panel_height_in=3.4)
     speeds = tracks["max_speed"].to_numpy()
     moving = speeds[speeds > 0]
-    top = max(float(speeds.max(initial=0.0)), high_speed + 1.0)
-    ax.hist(moving, bins=np.linspace(0.0, top, bins + 1), color="tab:blue", label="moving at some time")
+    top = max(float(np.quantile(moving, top_quantile)) if len(moving) else 0.0, high_speed + 1.0)
+    beyond = int((moving > top).sum())
+    ax.hist(np.minimum(moving, top), bins=np.linspace(0.0, top, bins + 1), color="tab:blue",
+            label="moving at some time" + (f" ({beyond} above {top:.0f} m/s in the last bar)" if beyond else ""))
     ax.bar([0.0], [(speeds == 0).sum()], width=top / bins, color="tab:gray", label="stationary (max speed 0)")
     ax.axvspan(high_speed, top, color="tab:red", alpha=0.12, label=f"> {high_speed:g} m/s")
     ax.set_xlabel("maximum speed over the track (m/s)")
     ax.set_ylabel("vehicle tracks")
     ax.legend(frameon=False)
-    fig.tight_layout()
     return fig
 
 
@@ -170,8 +175,7 @@ def map_image(layers: np.ndarray) -> np.ndarray:
 
 def plot_maps(images: dict[str, np.ndarray], extents: dict[str, tuple[float, float, float, float]]) -> Figure:
     """The maps side by side, north up, in global metres."""
-    fig = Figure(figsize=(5.0 * len(images), 4.2))
-    axes = np.atleast_1d(fig.subplots(1, len(images)))
+    fig, axes = page_figure(len(images), panel_height_in=3.2)
     for ax, (name, image) in zip(axes, sorted(images.items())):
         x0, x1, y0, y1 = extents[name]
         ax.imshow(image, origin="lower", extent=(x0, x1, y0, y1))
@@ -179,5 +183,4 @@ def plot_maps(images: dict[str, np.ndarray], extents: dict[str, tuple[float, flo
         ax.grid(False)
         ax.set_xlabel("x east (m)")
         ax.set_ylabel("y north (m)")
-    fig.tight_layout()
     return fig

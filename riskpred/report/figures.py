@@ -16,6 +16,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from riskpred.report.bootstrap import BootstrapConfig
+from riskpred.report.figure_style import MIN_FONT_PT, axis_label, page_figure
 from riskpred.report.slices import SliceConfig, binned_difference, map_bin_difference, per_example
 from riskpred.risk.heatmap import RiskHeatmap
 from riskpred.risk.paper_counts import paper_heatmaps
@@ -26,11 +27,12 @@ DEFAULT_WEIGHT_EDGES = (1.0, 3.25, 5.5, 7.75, 10.0)  # the quarters of [1, 10]
 FIGURE_3_SPEED_EDGES = (0.0, 2.0, 5.0, 8.0, 11.0, 14.0, 17.0, 20.0, 30.0)  # m/s: Fig. 3a's bins
 
 
-def _axes(ax: Axes | None, figsize=(6.0, 5.0)) -> tuple[Figure, Axes]:
+def _axes(ax: Axes | None, panel_height_in: float = 4.6) -> tuple[Figure, Axes]:
+    """``ax`` and its figure, or a new figure of the book's width with one axes."""
     if ax is not None:
         return ax.figure, ax
-    fig = Figure(figsize=figsize, layout="constrained")
-    return fig, fig.add_subplot()
+    fig, (ax,) = page_figure(1, panel_height_in=panel_height_in)
+    return fig, ax
 
 
 def _background(ax: Axes, background, extent) -> None:
@@ -77,7 +79,7 @@ def plot_fde_difference_map(results: pd.DataFrame, scheme: str, heatmap: RiskHea
     xc, yc = heatmap.grid.cell_centers()
     rows, cols = np.nonzero(counts)
     dots = ax.scatter(xc[cols], yc[rows], c=diff[rows, cols], cmap="bwr", norm=Normalize(-clip_m, clip_m), s=12)
-    fig.colorbar(dots, ax=ax, extend="both", label=f"{metric} @{horizon_s:g}s difference to {baseline} (m)")
+    fig.colorbar(dots, ax=ax, extend="both", label=f"{axis_label(metric)} at {horizon_s:g} s: {scheme} − {baseline}")
     ax.set(title=f"{scheme} vs {baseline}, {heatmap.map_name}", xlabel="x (m)", ylabel="y (m)",
            xlim=heatmap.grid.extent[:2], ylim=heatmap.grid.extent[2:])
     return fig
@@ -96,6 +98,7 @@ def plot_speed_distribution(results: pd.DataFrame, config: SliceConfig | None = 
     ex = _examples(results, "VEHICLE", config)
     stat = ex["path_length"].to_numpy() < config.stationary_path_length_m
     speed = ex["max_hist_speed"].to_numpy()
+    # up to the fastest example (the shaded high-speed band always shows)
     edges = np.linspace(0.0, max(float(speed.max(initial=0.0)), config.high_speed_mps + 1.0), bins + 1)
     ax.hist([speed[stat], speed[~stat]], bins=edges, stacked=True,
             label=[f"stationary (path < {config.stationary_path_length_m:g} m): {stat.sum()}",
@@ -105,7 +108,7 @@ def plot_speed_distribution(results: pd.DataFrame, config: SliceConfig | None = 
                label=f"> {config.high_speed_mps:g} m/s: {fast}")
     ax.axvline(config.high_speed_mps, color="k")
     ax.set(xlabel="maximum history speed (m/s)", ylabel="examples", title="Vehicle speeds")
-    ax.legend()
+    ax.legend(loc="upper right", framealpha=0.9)
     return fig
 
 
@@ -129,19 +132,18 @@ def plot_weight_histogram(weights, node_type: str = "VEHICLE", config: SliceConf
     for edge in edges:
         ax.axvline(edge, color="k", linewidth=1.5)
     ax.set(xlabel="location weight", ylabel="examples", yscale="log",
-           title=f"{node_type.title()} location weights (category edges {', '.join(f'{e:g}' for e in edges)})")
+           title=f"{node_type.title()} location weights\n(category edges {', '.join(f'{e:g}' for e in edges)})")
     return fig
 
 
 def plot_figure_2(results: pd.DataFrame, config: SliceConfig | None = None) -> Figure:
-    """Fig. 2 in one row of three panels over the test examples of a result
+    """Fig. 2 in three panels (two per row) over the test examples of a result
     table (each example once, whatever its runs and seeds): (a) vehicle speeds
     with the speed slices (:func:`plot_speed_distribution`), (b, c) vehicle
     and pedestrian location weights with their category edges
     (:func:`plot_weight_distribution`)."""
     config = config or SliceConfig()
-    fig = Figure(figsize=(17, 4.4), layout="constrained")
-    axes = fig.subplots(1, 3)
+    fig, axes = page_figure(3, panel_height_in=3.4)
     plot_speed_distribution(results, config, ax=axes[0])
     plot_weight_distribution(results, "VEHICLE", config, ax=axes[1])
     plot_weight_distribution(results, "PEDESTRIAN", config, ax=axes[2])
@@ -151,12 +153,12 @@ def plot_figure_2(results: pd.DataFrame, config: SliceConfig | None = None) -> F
 def plot_difference_by_bin(results: pd.DataFrame, scheme: str, column: str, edges, node_type: str = "VEHICLE",
                            horizon_s: float = 3.0, metric: str = "fde_ml", baseline: str = "baseline",
                            bootstrap: BootstrapConfig | None = None, ax: Axes | None = None) -> Figure:
-    """Fig. 3: mean paired ``metric`` difference per bin of ``column``, 95 % CI bars, n above each bar.
+    """Fig. 3: mean paired ``metric`` difference per bin of ``column``, 95 % CI bars, the examples above each bar.
 
     3a: column="max_hist_speed" (vehicles); 3b / 3c: column="location_weight"
     for vehicles / pedestrians.
     """
-    fig, ax = _axes(ax, figsize=(7.0, 4.0))
+    fig, ax = _axes(ax, panel_height_in=3.6)
     table = binned_difference(results, scheme, column, edges, node_type, horizon_s, metric, baseline, bootstrap)
     centres = 0.5 * (table["bin_low"] + table["bin_high"]).to_numpy()
     widths = 0.9 * (table["bin_high"] - table["bin_low"]).to_numpy()
@@ -165,24 +167,23 @@ def plot_difference_by_bin(results: pd.DataFrame, scheme: str, column: str, edge
     ax.bar(centres, np.nan_to_num(mean), width=widths, color=np.where(mean < 0, "tab:blue", "tab:red"),
            yerr=np.nan_to_num(err), capsize=3)
     for x, m, n in zip(centres, mean, table["n"]):
-        ax.annotate(f"n={n}", (x, 0.0 if not np.isfinite(m) else m), ha="center", va="bottom", fontsize=7)
+        ax.annotate(f"{n}", (x, 0.0 if not np.isfinite(m) else m), ha="center", va="bottom", fontsize=MIN_FONT_PT)
     ax.axhline(0.0, color="k", linewidth=0.8)
-    ax.set(xlabel=column, ylabel=f"{metric} @{horizon_s:g}s: {scheme} - {baseline}",
-           title=f"{node_type.title()}: difference by {column}")
+    ax.set(xlabel=axis_label(column), ylabel=f"{axis_label(metric)}\ndifference at {horizon_s:g} s",
+           title=f"{node_type.title()}: {scheme} − {baseline}")
     return fig
 
 
 def plot_figure_3(results: pd.DataFrame, weight_edges: Sequence[float] = DEFAULT_WEIGHT_EDGES,
                   speed_edges: Sequence[float] = FIGURE_3_SPEED_EDGES,
                   bootstrap: BootstrapConfig | None = None) -> Figure:
-    """Fig. 3 in one row of three panels (:func:`plot_difference_by_bin`, most-
+    """Fig. 3 in three panels, two per row (:func:`plot_difference_by_bin`, most-
     likely FDE @3 s): (a) the non-stationary scheme's difference to the
     baseline by maximum history speed (m/s) for vehicles, (b, c) the
     location-risk scheme's by location weight for vehicles and pedestrians.
     A scheme's seeds are averaged example by example. A panel whose
     scheme is not in ``results`` says so instead."""
-    fig = Figure(figsize=(16, 4.2), layout="constrained")
-    axes = fig.subplots(1, 3)
+    fig, axes = page_figure(3, panel_height_in=3.6)
     panels = [("non_stationary", "max_hist_speed", speed_edges, "VEHICLE"),
               ("location_risk", "location_weight", weight_edges, "VEHICLE"),
               ("location_risk", "location_weight", weight_edges, "PEDESTRIAN")]
@@ -203,16 +204,14 @@ def plot_figure_1c(results: pd.DataFrame, heatmaps: Mapping[str, RiskHeatmap]) -
     location-risk scheme."""
     risky = [s for s in SCHEMES if parse_scheme(s).uses_location and s in set(results["scheme"])]
     names = sorted(heatmaps)
-    fig = Figure(figsize=(6.5 * max(1, len(risky)), 5.0 * max(1, len(names))), layout="constrained")
     if not risky or not names:
-        ax = fig.add_subplot()
+        fig, (ax,) = page_figure(1, panel_height_in=1.2)
         ax.axis("off")
         ax.text(0.5, 0.5, "no location-risk run" if not risky else "no heatmap", ha="center", va="center")
         return fig
-    axes = fig.subplots(len(names), len(risky), squeeze=False)
-    for row, name in zip(axes, names):
-        for ax, scheme in zip(row, risky):
-            plot_fde_difference_map(results, scheme, heatmaps[name], ax=ax)
+    fig, axes = page_figure(len(names) * len(risky), columns=len(risky), panel_height_in=3.6)
+    for i, ax in enumerate(axes):
+        plot_fde_difference_map(results, risky[i % len(risky)], heatmaps[names[i // len(risky)]], ax=ax)
     return fig
 
 
@@ -244,15 +243,15 @@ def _runs_by_epoch(frame: pd.DataFrame, column: str, ylabel: str, empty_note: st
     (colour = scheme, line style = seed), and with ``reference`` that column
     of each run dashed in grey; ``empty_note`` alone when ``frame`` has no rows."""
     node_types = sorted(frame["node_type"].unique()) if len(frame) else []
-    fig = Figure(figsize=(6.0 * max(1, len(node_types)), 4.0), layout="constrained")
     if not node_types:
-        ax = fig.add_subplot()
+        fig, (ax,) = page_figure(1, panel_height_in=1.2)
         ax.axis("off")
         ax.text(0.5, 0.5, empty_note, ha="center", va="center")
         return fig
     colours = {scheme: f"C{i}" for i, scheme in enumerate(dict.fromkeys(frame["scheme"]))}
     styles = ("-", "--", ":", "-.")
-    for ax, node_type in zip(np.atleast_1d(fig.subplots(1, len(node_types))), node_types):
+    fig, axes = page_figure(len(node_types), panel_height_in=3.2)
+    for ax, node_type in zip(axes, node_types):
         of_type = frame[frame["node_type"] == node_type]
         for (scheme, seed), run in of_type.groupby(["scheme", "seed"], sort=False):
             ax.plot(run["epoch"], run[column], marker="o", markersize=3, color=colours[scheme],
@@ -261,7 +260,9 @@ def _runs_by_epoch(frame: pd.DataFrame, column: str, ylabel: str, empty_note: st
                 ax.plot(run["epoch"], run[reference], color="0.6", linestyle="--", linewidth=0.8)
         ax.set(title=node_type.title() + title_note, xlabel="epoch", ylabel=ylabel)
         ax.xaxis.get_major_locator().set_params(integer=True)
-        ax.legend(fontsize=7)
+    # one legend for the runs, below the panels (off the data)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=MIN_FONT_PT)
     return fig
 
 
@@ -279,11 +280,9 @@ def plot_heatmap_panels(panels: Mapping[str, tuple[RiskHeatmap, str]], n_cols: i
     """One panel per entry (key -> (heatmap, title)), in the given order, all in the same
     colour scale (location weight 1 to 10, ``plot_heatmap``), so that maps of different
     sources (this data's, the paper's) compare by colour."""
-    n_cols = min(n_cols, len(panels)) or 1
-    n_rows = -(-len(panels) // n_cols)
-    fig = Figure(figsize=(6.0 * n_cols, 5.0 * n_rows), layout="constrained")
-    for i, (heatmap, title) in enumerate(panels.values()):
-        plot_heatmap(heatmap, ax=fig.add_subplot(n_rows, n_cols, i + 1), title=title)
+    fig, axes = page_figure(len(panels), columns=n_cols, panel_height_in=3.0)
+    for ax, (heatmap, title) in zip(axes, panels.values()):
+        plot_heatmap(heatmap, ax=ax, title=title)
     return fig
 
 
@@ -338,7 +337,7 @@ def _single_colour(colour: str):
     return ListedColormap([colour])
 
 
-def plot_predictions(examples: Sequence[PredictedExample], titles: Sequence[str] | None = None, n_cols: int = 3,
+def plot_predictions(examples: Sequence[PredictedExample], titles: Sequence[str] | None = None, n_cols: int = 2,
                      margin_m: float = 8.0, max_samples: int = 100) -> Figure:
     """One panel per example: the map around it, the observed history (black),
     the true future (green), up to ``max_samples`` sampled futures (thin blue,
@@ -348,11 +347,8 @@ def plot_predictions(examples: Sequence[PredictedExample], titles: Sequence[str]
         raise ValueError("plot_predictions: no examples to draw")
     titles = list(titles) if titles is not None else [f"{e.case}\n{e.scene} t={e.t}, weight {e.location_weight:.1f}"
                                                       for e in examples]
-    n_cols = min(n_cols, len(examples))
-    n_rows = -(-len(examples) // n_cols)
-    fig = Figure(figsize=(4.6 * n_cols, 4.6 * n_rows), layout="constrained")
-    for i, (e, title) in enumerate(zip(examples, titles)):
-        ax = fig.add_subplot(n_rows, n_cols, i + 1)
+    fig, axes = page_figure(len(examples), columns=n_cols, panel_height_in=3.6)
+    for ax, e, title in zip(axes, examples, titles):
         shown = e.samples[:max_samples]
         points = np.concatenate([e.history, e.truth, e.most_likely, shown.reshape(-1, 2)])
         lo, hi = np.nanmin(points, axis=0) - margin_m, np.nanmax(points, axis=0) + margin_m
@@ -370,9 +366,10 @@ def plot_predictions(examples: Sequence[PredictedExample], titles: Sequence[str]
         ax.set_xlim(box[0], box[1])
         ax.set_ylim(box[2], box[3])
         ax.set_aspect("equal")
-        ax.set_title(title, fontsize=9)
+        ax.set_title(title, fontsize=MIN_FONT_PT)
         ax.set_xlabel("x (m, scene frame)")
         ax.set_ylabel("y (m)")
-        if i == 0:
-            ax.legend(loc="best", fontsize=7)
+    # one legend for every panel, below them (off the paths)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=MIN_FONT_PT)
     return fig

@@ -25,6 +25,7 @@ from matplotlib.ticker import MaxNLocator
 from riskpred import paths
 from riskpred.data.eth_ucy import SPLITS
 from riskpred.experiments.config import HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
+from riskpred.report.figure_style import MIN_FONT_PT, page_figure
 
 METRIC_LABELS = {"ml_ade": "ML ADE", "ml_fde": "ML FDE", "best_of_20_ade": "best-of-20 ADE",
                  "best_of_20_fde": "best-of-20 FDE", "kde_nll": "KDE NLL"}  # the published table's names
@@ -457,26 +458,20 @@ def plot_epoch_losses(runs: Sequence[EthUcyRun], columns: int = 3) -> Figure:
     over the epoch's batches, ``metrics.json`` ``epoch_losses``), one panel per
     run; a single note when there are no runs."""
     if not runs:
-        fig = Figure(figsize=(6.0, 1.5), layout="constrained")
-        ax = fig.add_subplot()
+        fig, (ax,) = page_figure(1, panel_height_in=1.2)
         ax.axis("off")
         ax.text(0.5, 0.5, "no ETH/UCY runs found: no training losses to plot", ha="center", va="center")
         return fig
-    columns = max(1, min(columns, len(runs)))
-    rows = math.ceil(len(runs) / columns)
-    fig = Figure(figsize=(4.2 * columns, 3.0 * rows), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(rows, columns, squeeze=False)).ravel()
+    fig, axes = page_figure(len(runs), columns=columns, panel_height_in=2.2)
     for ax, run in zip(axes, runs):
         losses = [float(v) for v in run.metrics["epoch_losses"]]
         ax.plot(range(1, len(losses) + 1), losses, marker="o")
-        ax.set(title=f"{run.name} ({run.scene}, {run.derivative}, {run.epochs} of {PUBLISHED_EPOCHS} epochs)",
+        ax.set(title=f"{run.name}\n({run.scene}, {run.derivative}, {run.epochs} of {PUBLISHED_EPOCHS} epochs)",
                xlabel="epoch", ylabel="mean batch loss")
         ax.set_xlim(0.5, len(losses) + 0.5)
         if len(losses) <= 10:  # MaxNLocator falls back to fractions on a span below one epoch
             ax.set_xticks(range(1, len(losses) + 1))
         else:
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.title.set_fontsize(9)
-    for ax in axes[len(runs):]:
-        ax.axis("off")
+        ax.title.set_fontsize(MIN_FONT_PT)
     return fig
