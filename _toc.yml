@@ -15,5 +15,6 @@ parts:
       - file: notebooks/06_baseline_validation
   - caption: Using riskpred
     chapters:
+      - file: notebooks/07_quick_runs
       - file: nuscenes
       - file: references

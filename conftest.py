@@ -11,15 +11,15 @@ from riskpred.numerics import pin_portable_numerics
 pin_portable_numerics()
 
 # Notebooks that read what an earlier one writes: the experiment runs (03) and the
-# chapters that read them (04 reads every run, 05 the first baseline), in this order.
-EXPERIMENT_CHAIN = ("03_", "04_", "05_")
+# chapters that read them (05 reads the first baseline, 07 every run), in this order.
+EXPERIMENT_CHAIN = ("03_", "05_", "07_")
 
 
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) a
     notebook's cells go to one worker, in order, since they share a kernel; the
-    03-05 chain goes to one worker as a whole, in collection order, since 04 and
-    05 read the runs that the 03 notebooks rewrite (``book_plan``'s ``after``).
+    03-05-07 chain goes to one worker as a whole, in collection order, since 05
+    and 07 read the runs that the 03 notebooks rewrite (``book_plan``'s ``after``).
     The other notebooks (which read only the scene cache and committed files)
     and the unit tests spread over the workers.
 

@@ -77,21 +77,21 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     """The book in execution order: data analysis, heatmaps, the experiment
     notebook once per scheme and seed (the baseline once per seed of the
     profile, the other schemes with the first seed or, with ``scheme_seeds:
-    all``, with every seed too), the released models, the results, and last
+    all``, with every seed too), the released models, the study's results,
+    the tables and figures of the quick runs, and last
     the ETH/UCY baseline validation, which reads committed result files and
     so takes none of the profile's shared parameters (its ``results_dir`` is
     not the profile's experiment folder).
 
     Under ``--jobs`` a free worker takes the first run of the plan whose
     dependencies are done. The released models come after every experiment
-    run in the plan although they need only the first: started last, they
-    run beside the final experiment run and the results, the two notebooks
-    that would otherwise leave a worker idle (the results wait for every
-    experiment run).
+    run in the plan although they need only the first: started after them, they
+    run beside the final experiment run and the study's results, which
+    read committed files alone.
 
     Dependencies: the data analysis goes first (it fills the scene cache that
-    every later notebook reads), the results read every experiment run, the
-    released models the first baseline run."""
+    every later notebook reads), the quick runs' page reads every experiment
+    run, the released models the first baseline run."""
     first = profile.baseline_seeds[0]
     analysis = "01_data_analysis.ipynb"
     runs = [NotebookRun(analysis, analysis),
@@ -110,7 +110,8 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     experiments = tuple(run.output for run in runs if run.source == "03_experiment.ipynb")
     runs.append(NotebookRun("05_released_models.ipynb", "05_released_models.ipynb",
                             after=(f"03_experiment_baseline_seed{first}.ipynb",)))
-    runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb", after=experiments))
+    runs.append(NotebookRun("04_results.ipynb", "04_results.ipynb", after=(analysis,)))
+    runs.append(NotebookRun("07_quick_runs.ipynb", "07_quick_runs.ipynb", after=experiments))
     runs.append(NotebookRun("06_baseline_validation.ipynb", "06_baseline_validation.ipynb", shared_parameters=False))
     return tuple(runs)
 

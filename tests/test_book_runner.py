@@ -110,7 +110,8 @@ def test_a_run_without_shared_parameters_keeps_its_defaults(tiny_book):
 def test_book_plan_ends_with_the_baseline_validation():
     profile = book.load_profile("quick")
     plan = book.book_plan(profile)
-    assert [run.output for run in plan[-2:]] == ["04_results.ipynb", "06_baseline_validation.ipynb"]
+    assert [run.output for run in plan[-3:]] == ["04_results.ipynb", "07_quick_runs.ipynb",
+                                                 "06_baseline_validation.ipynb"]
     outputs = [run.output for run in plan]  # the released models after the experiment runs, before the results
     assert outputs.index("05_released_models.ipynb") == outputs.index("04_results.ipynb") - 1
     assert all((book.NOTEBOOK_DIR / run.source).is_file() for run in plan)
@@ -185,7 +186,8 @@ def test_the_book_plan_puts_each_notebook_after_what_it_reads():
     book.check_plan_order(plan)
     after = {run.output: run.after for run in plan}
     experiments = {run.output for run in plan if run.source == "03_experiment.ipynb"}
-    assert set(after["04_results.ipynb"]) == experiments
+    assert set(after["07_quick_runs.ipynb"]) == experiments
+    assert after["04_results.ipynb"] == ("01_data_analysis.ipynb",)  # the committed study alone
     assert after["05_released_models.ipynb"] == ("03_experiment_baseline_seed0.ipynb",)
     assert all(after[name] == ("01_data_analysis.ipynb",) for name in experiments)
 

@@ -60,7 +60,7 @@ def test_a_run_saved_within_an_epoch_counts_the_share_it_trained(tmp_path):
     assert status.loc[("baseline", 1), "timed_epochs"] == pytest.approx(6.7)
     assert status.loc[("location_risk", 0), "state"] == "training: 0 of 12 epochs, 10 % of epoch 1"
     assert pending_runs(status.reset_index())[:2] == [("location_risk", 0), ("baseline", 1)]
-    assert "6.8 epochs whose time was recorded took 0.0 h" in study_summary(status.reset_index(), "s", "q")
+    assert "6.8 epochs whose time was recorded took 0.0 h" in study_summary(status.reset_index(), "s")
 
 
 def test_status_of_runs_in_every_state(tmp_path):
@@ -84,15 +84,14 @@ def test_status_of_runs_in_every_state(tmp_path):
     with exclusive_run(run_folder(tmp_path, "baseline", 1)):  # a riskpred train holds it
         running = study_status(tmp_path).set_index(["scheme", "seed"])["running"]
     assert running[running].index.tolist() == [("baseline", 1)]
-    text = study_summary(status.reset_index(), "study", "cache/quick")
+    text = study_summary(status.reset_index(), "study")
     assert "2 of 12 runs evaluated, 39 of 144 epochs trained" in text
     assert "24 epochs whose time was recorded took 3.0 h, 8 min each" in text
     assert "1 evaluation(s) took 0.8 h, 45 min each" in text
     # the runs' paces: 10 and 5 min per epoch, median 7.5; 105 epochs and 10 evaluations of 45 min left
     assert ("At the median run's pace (8 min per epoch, 45 min per evaluation) the rest (105 epochs, "
             "10 evaluations) takes about 20.6 h of one process.") in text
-    assert "not the study" in text and "once every run is evaluated" in text
-    assert study_summary(status.reset_index(), "study", "study").endswith("are the study's.")
+    assert text.endswith("are on the page *Quick runs: a training demonstration*.")
 
 
 def test_a_broken_train_log_is_named(tmp_path):

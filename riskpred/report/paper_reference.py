@@ -36,7 +36,7 @@ from riskpred.report.slices import (
     VEHICLE_LOCATION_SLICES,
     ordered_schemes,
 )
-from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS, PaperTable, TableSpec
+from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS, PaperTable, TableSpec, html_head, html_table
 
 PAPER_SOURCE = "paper (nuScenes v1.0-trainval)"  # column label of the paper's values
 OURS_SOURCE = "this build"  # column label of this build's values
@@ -261,7 +261,9 @@ def reference_frame(ours: PaperTable, paper: pd.DataFrame, label: str = OURS_SOU
 def reference_html(tables: dict[str, PaperTable], paper: dict[str, pd.DataFrame], label: str = OURS_SOURCE) -> str:
     """Each of ``tables`` (Tables I-IV in order, those present) beside the
     paper's (:func:`reference_frame`, ours under ``label``), as one HTML
-    fragment: a caption line, then the table at the paper's precision."""
+    fragment: a caption line, then the table at the paper's precision with
+    the horizon and slice columns of the paper and two rows per scheme (ours,
+    then the paper's), so that it is as wide as the paper's table."""
     parts = []
     for key in [spec.key for spec in TABLE_SPECS if spec.key in tables]:
         table = tables[key]
@@ -269,7 +271,11 @@ def reference_html(tables: dict[str, PaperTable], paper: dict[str, pd.DataFrame]
         frame = reference_frame(table, paper[key], label)
         parts.append(f"<p><b>Table {key}.</b> {html.escape(table.spec.caption)}: {html.escape(label)} beside the "
                      f"{html.escape(PAPER_SOURCE)}, the paper's published values from its text (not computed here)</p>")
-        parts.append(frame.to_html(float_format=lambda v, d=d: f"{v:.{d}f}", na_rep="-"))
+        columns = list(frame[label].columns)
+        rows = [[f"{html.escape(SCHEME_LABELS.get(scheme, scheme))}<br><small>{html.escape(source)}</small>",
+                 *("-" if not np.isfinite(v) else f"{v:.{d}f}" for v in frame.loc[scheme, source][columns])]
+                for scheme in frame.index for source in (label, PAPER_SOURCE)]
+        parts.append(html_table("", html_head(table, "Model"), rows))
     return "".join(parts)
 
 

@@ -157,16 +157,11 @@ def study_progress(status: pd.DataFrame, study_dir: str) -> str:
     return text
 
 
-def study_summary(status: pd.DataFrame, study_dir: str, results_dir: str) -> str:
+def study_summary(status: pd.DataFrame, study_dir: str) -> str:
     """One paragraph (markdown): how far the study is (``study_progress``) and
-    what the tables that follow it are, the study or the book's own runs."""
-    text = study_progress(status, study_dir)
-    if Path(results_dir) == Path(study_dir):
-        return text + " The tables and figures below are the study's."
-    reason = ("it is complete; pass `results_dir` set to it to read it" if study_complete(status)
-              else "they are read from the study once every run is evaluated")
-    return (text + f" The tables and figures below are from `{results_dir}`, the book's own short runs "
-            f"(a training demonstration, not the study): {reason}.")
+    that the tables that follow it are its evaluated runs'."""
+    return (study_progress(status, study_dir) + " Every table and figure below is the study's, on its evaluated "
+            "runs; this build's own short runs are on the page *Quick runs: a training demonstration*.")
 
 
 def study_versus_constant_velocity(study_dir: str | Path, status: pd.DataFrame,

@@ -198,35 +198,64 @@ def to_markdown(table: PaperTable) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _html_cell(text: str, tag: str = "td") -> str:
-    escaped = html.escape(text)
-    if escaped.startswith("**"):
-        end = escaped.index("**", 2)
-        escaped = f"<b>{escaped[2:end]}</b>{escaped[end + 2:]}"
-    return f"<{tag}>{escaped}</{tag}>"
+def html_head(table: PaperTable, first: str = "Model") -> str:
+    """The two header rows: the horizon groups spanning their slices, then the slices."""
+    columns = list(table.values.columns)
+    spans: list[tuple[float, int]] = []
+    for horizon, _ in columns:
+        if spans and spans[-1][0] == horizon:
+            spans[-1] = (horizon, spans[-1][1] + 1)
+        else:
+            spans.append((horizon, 1))
+    return (f"<tr><th rowspan='2'>{html.escape(first)}</th>"
+            + "".join(f"<th colspan='{n}'>@{h:g} s</th>" for h, n in spans)
+            + "</tr><tr>" + "".join(f"<th>{html.escape(s)}</th>" for _, s in columns) + "</tr>")
+
+
+def html_table(caption: str, head: str, rows: list[list[str]]) -> str:
+    """A table of ready HTML cells: the row label first, then one cell per column."""
+    body = "".join("<tr><th>" + r[0] + "</th>" + "".join(f"<td>{c}</td>" for c in r[1:]) + "</tr>" for r in rows)
+    return (f"<table class='riskpred-paper'><caption>{caption}</caption><thead>{head}</thead>"
+            f"<tbody>{body}</tbody></table>")
 
 
 def to_html(table: PaperTable) -> str:
-    """The same content as ``to_markdown`` as an HTML fragment (horizon headers spanning their slices)."""
-    groups, slices, value_rows, diff_rows = _layout(table)
-    spans: list[tuple[str, int]] = []
-    for g in groups:
-        if spans and spans[-1][0] == g:
-            spans[-1] = (g, spans[-1][1] + 1)
-        else:
-            spans.append((g, 1))
-    head = ("<tr><th rowspan='2'>Model</th>" + "".join(f"<th colspan='{n}'>{html.escape(g)}</th>" for g, n in spans)
-            + "</tr><tr>" + "".join(f"<th>{html.escape(s)}</th>" for s in slices) + "</tr>")
-
-    def body(rows):
-        return "".join("<tr>" + "".join(_html_cell(c) for c in r) + "</tr>" for r in rows)
-
-    out = (f"<table><caption>Table {table.spec.key}. {html.escape(table.spec.caption)} "
-           f"({html.escape(_legend(table))})</caption><thead>{head}</thead>"
-           f"<tbody>{body(value_rows)}</tbody></table>")
-    if diff_rows:
-        out += (f"<table><caption>Difference to the baseline with its paired-bootstrap CI; * = CI excludes 0"
-                f"</caption><thead>{head}</thead><tbody>{body(diff_rows)}</tbody></table>")
+    """The table in the paper's layout as an HTML fragment: one fixed-decimal
+    number per cell (best per column in bold) under the horizon and slice
+    headers; then the examples behind each column and, where a scheme has
+    several seeds, their standard deviation; then each scheme's difference to
+    the baseline with its paired-bootstrap interval on a second line."""
+    d = table.spec.decimals
+    columns = list(table.values.columns)
+    best = best_cells(table)
+    head = html_head(table)
+    label = {s: html.escape(SCHEME_LABELS.get(s, s)) for s in [*table.values.index, *table.diff.index]}
+    values = [[label[s], *(f"<b>{_fmt(table.values.loc[s, c], d)}</b>" if best.loc[s, c]
+                           else _fmt(table.values.loc[s, c], d) for c in columns)] for s in table.values.index]
+    caption = f"{table.spec.caption}, {table.spec.metric_label}"
+    out = html_table(f"Table {table.spec.key}. {html.escape(caption)} (best per column in bold)", head, values)
+    several = [s for s in table.values.index if (table.seeds.loc[s] > 1).any()]
+    spread = [["examples", *(str(int(table.counts[c].max())) for c in columns)]]
+    spread += [[f"{label[s]} ±", *("±" + _fmt(table.seed_std.loc[s, c], d) if np.isfinite(table.seed_std.loc[s, c])
+                                   else "-" for c in columns)] for s in several]
+    seeds = ", ".join(f"{SCHEME_LABELS.get(s, s)} {int(table.seeds.loc[s].max())}" for s in several)
+    out += html_table(f"Table {table.spec.key}: test examples per column"
+                       + (f"; ± the standard deviation of the mean over seeds ({html.escape(seeds)} seeds)"
+                          if several else ""), html_head(table, ""), spread)
+    if len(table.diff.index):
+        conf = round(100 * table.bootstrap.confidence)
+        diff = []
+        for s in table.diff.index:
+            row = [label[s]]
+            for c in columns:
+                low, high = table.ci_low.loc[s, c], table.ci_high.loc[s, c]
+                mark = "*" if np.isfinite(low) and (low > 0 or high < 0) else ""
+                row.append(f"{_fmt(table.diff.loc[s, c], d, True)}{mark}<br><small>{_fmt(low, d, True)}"
+                           f"<br>{_fmt(high, d, True)}</small>")
+            diff.append(row)
+        out += html_table(f"Table {table.spec.key}: difference to the baseline (negative = better) over the "
+                           f"same examples, below it the low and the high end of its {conf} % paired-bootstrap "
+                           "interval; * = the interval excludes 0", html_head(table, ""), diff)
     return out
 
 
