@@ -99,6 +99,9 @@ def test_table_v_counts_encounters_per_category_and_reads_the_rates():
     assert pooled.loc[("baseline", "all"), "foreseen"] == pytest.approx(0.3)
     assert pooled.loc[(CONSTANT_VELOCITY, "all"), "encounters"] == 2
     shown = near_miss_display(near_miss_table(pd.DataFrame(rows)))
-    assert list(shown.index) == ["baseline", "location_risk", CONSTANT_VELOCITY]
-    assert shown.loc["baseline", ("foreseen (% of samples)", "all")] == 60.0
-    assert shown.loc["baseline", ("encounters", "all")] == 2 and str(shown[("encounters", "all")].dtype) == "Int64"
+    assert list(dict.fromkeys(shown.index.get_level_values("model"))) == ["baseline", "location_risk",
+                                                                           CONSTANT_VELOCITY]
+    assert shown.loc[("baseline", "all"), "foreseen, samples (%)"] == 60.0
+    assert shown.loc[("baseline", "all"), "encounters"] == 2 and str(shown["encounters"].dtype) == "Int64"
+    assert list(shown.columns) == ["encounters", "foreseen, samples (%)", "foreseen, most likely (%)",
+                                   "false alarms, samples (%)", "false alarms, most likely (%)"]

@@ -33,8 +33,9 @@ def test_standard_table_means_over_seeds_and_spread():
     assert np.isnan(table.mean.loc[("PEDESTRIAN", "baseline"), "off-road, samples (%)"])
     assert table.seeds.tolist() == [3, 3, 3, 3] and table.examples.tolist() == [2, 2, 4, 4]
     shown = formatted(table)
-    assert shown.loc[("VEHICLE", "baseline"), "minFDE_5 (m)"] == "2.70 ± 0.20"
-    assert shown.loc[("PEDESTRIAN", "baseline"), "off-road, samples (%)"] == "n/a"
+    assert shown.loc["minFDE_5 (m)", ("VEHICLE", "baseline")] == "2.70 ± 0.20"
+    assert shown.loc["off-road, samples (%)", ("PEDESTRIAN", "baseline")] == "n/a"
+    assert list(shown.index[:2]) == ["seeds", "examples"]
 
 
 def test_standard_table_refuses_a_missing_horizon():

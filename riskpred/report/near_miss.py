@@ -63,21 +63,21 @@ def near_miss_table(results: pd.DataFrame, horizon_s: float = 3.0, config: Slice
 
 
 def near_miss_display(table: pd.DataFrame) -> pd.DataFrame:
-    """Table V for reading: one row per model, per category the encounters (count) and
-    the rates in percent, one decimal."""
+    """Table V for reading, as narrow as the text column: one row per model and
+    location category, the encounters (count) and the rates in percent, one decimal."""
     if table.empty:
         return table
     shown = table.copy()
     for column in ("foreseen", "foreseen_ml", "false_alarm", "false_alarm_ml"):
         shown[column] = (100 * shown[column]).round(1)
-    wide = shown.pivot(index="model", columns="category",
-                       values=["encounters", "foreseen", "foreseen_ml", "false_alarm", "false_alarm_ml"])
+    labels = {"encounters": "encounters", "foreseen": "foreseen, samples (%)",
+              "foreseen_ml": "foreseen, most likely (%)", "false_alarm": "false alarms, samples (%)",
+              "false_alarm_ml": "false alarms, most likely (%)"}
     order = list(dict.fromkeys(table["model"]))
-    labels = {"encounters": "encounters", "foreseen": "foreseen (% of samples)",
-              "foreseen_ml": "foreseen (most likely, %)", "false_alarm": "false alarm (% of samples)",
-              "false_alarm_ml": "false alarm (most likely, %)"}
-    wide = wide.reindex(index=order, columns=[(m, c) for m in labels for c in CATEGORIES])
-    wide["encounters"] = wide["encounters"].astype("Int64")
-    wide.columns = pd.MultiIndex.from_tuples([(labels[m], c) for m, c in wide.columns])
-    wide.index.name = None
-    return wide
+    shown["model"] = pd.Categorical(shown["model"], categories=order)
+    shown["category"] = pd.Categorical(shown["category"], categories=list(CATEGORIES))
+    long = shown.sort_values(["model", "category"]).set_index(["model", "category"])[list(labels)]
+    long["encounters"] = long["encounters"].astype("Int64")
+    long.index = pd.MultiIndex.from_arrays([long.index.get_level_values(0).astype(str),
+                                            long.index.get_level_values(1).astype(str)], names=["model", "location"])
+    return long.rename(columns=labels)

@@ -65,8 +65,9 @@ def standard_table(results: pd.DataFrame, horizon_s: float) -> StandardTable:
 
 
 def formatted(table: StandardTable, decimals: int = 2) -> pd.DataFrame:
-    """``mean ± seed std`` strings (just the mean with one seed), with the
-    seeds and the examples per seed as the first columns; for display."""
+    """``mean ± seed std`` strings (just the mean with one seed), for display as
+    narrow as the text column: one row per measure (the seeds and the examples
+    per seed first), one column per node type and scheme."""
     def cell(m: float, s: float) -> str:
         if pd.isna(m):
             return "n/a"
@@ -76,7 +77,9 @@ def formatted(table: StandardTable, decimals: int = 2) -> pd.DataFrame:
                          for c in table.mean.columns}, index=table.mean.index)
     body.insert(0, "examples", table.examples.to_numpy())
     body.insert(0, "seeds", table.seeds.to_numpy())
-    return body
+    shown = body.T
+    shown.index.name = "measure at the horizon"
+    return shown
 
 
 def single_sample_tails(results: pd.DataFrame, horizon_s: float, far_m: tuple[float, ...] = (20.0, 100.0)
