@@ -94,3 +94,21 @@ def test_committed_evaluations_are_joined_and_displayed_in_words(tmp_path):
     assert shown.iloc[0][["agents", "histories", "measure", "released − study", "verdict"]].tolist() == [
         "pedestrians", "all", "most-likely FDE (m)", "+0.25", "study better"]
     assert shown.iloc[0]["95 % interval"] == "[+0.25, +0.25]"
+
+
+def test_a_sideways_jump_in_the_window_marks_the_example():
+    from riskpred.report.sideways import sideways_examples
+
+    class Scene:  # the fields sideways_examples reads
+        name = "s"
+        agent_id = np.array(["car"])
+        state = np.zeros((1, 20, 8), np.float32)  # heading 0: east
+        pos_raw = np.stack([np.arange(20) * 5.0, np.zeros(20)], axis=-1)[None]  # 5 m east per step
+
+    Scene.pos_raw[0, 12:, 1] = 3.5  # a lane width north between frames 11 and 12
+    examples = pd.DataFrame({"scene": "s", "t": [2, 3, 6, 17, 19], "agent": "car"})
+    # windows t - 8 .. t + 6: t = 6 reaches the step 11 -> 12 with its future, t = 17 with its history;
+    # t = 3 ends at frame 9, t = 2 at 8; t = 19 starts at frame 11, the jump's first frame
+    assert sideways_examples([Scene], examples).tolist() == [False, False, True, True, True]
+    with pytest.raises(ValueError, match="scene 'other' of the examples is not among the 1 scenes"):
+        sideways_examples([Scene], examples.assign(scene="other"))
