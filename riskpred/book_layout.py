@@ -58,8 +58,9 @@ def parameters_table(declared: dict[str, dict], used: dict[str, Any]) -> str:
                     f"<td>{'<code>' + _shown(default) + '</code>' if changed else ''}</td>"
                     f"<td>{html.escape(info.get('help') or '')}</td></tr>")
     head = "<tr><th>parameter</th><th>value used</th><th>default (where changed)</th><th>meaning</th></tr>"
-    return ("**Parameters of this run.**\n\n<table class=\"riskpred-parameters\">\n<thead>" + head
-            + "</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>\n")
+    # folded: a reader opens it on demand, and the chapter's own start stays on the first screen
+    return ("<details>\n<summary><b>Parameters of this run</b></summary>\n\n<table class=\"riskpred-parameters\">\n"
+            "<thead>" + head + "</thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>\n</details>\n")
 
 
 def lay_out(path: Path, source: Path, name: str) -> None:

@@ -125,11 +125,11 @@ def test_figure_1c_has_a_map_per_row_and_a_location_risk_scheme_per_column(heatm
     south = RiskHeatmap("south", heatmap.grid, heatmap.counts, heatmap.weights)
     fig = plot_figure_1c(results, {"south": south, "north": heatmap})
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
-    assert titles == [f"{s} vs baseline, {m}" for m in ("north", "south")
+    assert titles == [f"{s}\nminus baseline, {m}" for m in ("north", "south")
                       for s in ("location_risk", "location_risk+non_stationary")]
     one = results[results["scheme"] != "location_risk+non_stationary"]
     titles = [ax.get_title() for ax in plot_figure_1c(one, {"north": heatmap}).axes if ax.get_title()]
-    assert titles == ["location_risk vs baseline, north"]
+    assert titles == ["location_risk\nminus baseline, north"]
     fig = plot_figure_1c(one[one["scheme"] != "location_risk"], {"north": heatmap})
     assert [t.get_text() for t in fig.axes[0].texts] == ["no location-risk run"]
 

@@ -97,8 +97,8 @@ def test_table_one_values_counts_and_bold():
     assert "-0.100* [-0.100, -0.100] (n=8)" in md
     html = to_html(table)  # the paper's layout: one number per cell, the counts and intervals in their own tables
     assert f"<td><b>{table.values.loc['location_risk', (1.0, 'all')]:.2f}</b></td>" in html
-    assert "<tr><th>examples</th><td>8</td>" in html
-    assert "<td>-0.10*<br><small>-0.10<br>-0.10</small></td>" in html
+    assert "<tr><th>examples, all</th><td>8</td>" in html
+    assert "<td>-0.100*<br><small>[-0.100, -0.100]</small></td>" in html
 
 
 def test_location_tables_match_the_categories():
@@ -179,7 +179,7 @@ def test_seed_spread_of_each_cell():
     mean = t1.values.loc["location_risk", (1.0, "all")]
     assert f"{mean:.2f} ± 0.14 (n=8, 2 seeds)" in to_markdown(t1).replace("**", "")  # tied: bold
     assert "± their standard deviation" in to_markdown(t1)
-    assert "<tr><th>Location-Risk ±</th><td>±0.14</td>" in to_html(t1) and "Baseline ±" not in to_html(t1)
+    assert "<tr><th>Location-Risk ±, all</th><td>±0.14</td>" in to_html(t1) and "Baseline ±" not in to_html(t1)
 
 
 def test_a_gzipped_result_table_reads_back_and_has_the_same_bytes_each_time(tmp_path):

@@ -151,6 +151,6 @@ def predictions_of_models(models: Mapping[str, Trajectron], scenes: Sequence[Sce
     for label, model in models.items():
         for example in _predicted(model, scenes, picked, horizon, num_samples, most_likely_mode, seed, device):
             examples.append(example)
-            titles.append(f"{label}: {example.case}\n{example.scene} t={example.t}, "
+            titles.append(f"{label}\n{example.case}\n{example.scene} t={example.t}, "
                           f"weight {example.location_weight:.1f}")
     return examples, titles

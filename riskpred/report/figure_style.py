@@ -3,7 +3,7 @@
 The book's text column at a 1280 px window shows a cell's figure 672 CSS px
 wide (7.0 in at 96 px per inch). A figure drawn wider is scaled down with its
 text: a 17 in figure's 10 pt labels become 4 pt. Every figure of the package
-is therefore ``TEXT_WIDTH_IN`` wide (shown at about its own size) and writes
+is therefore ``TEXT_WIDTH_IN`` wide (shown at its own size) and writes
 no text smaller than ``MIN_FONT_PT``; several panels go in rows of at most
 ``columns``. ``riskpred check-book`` measures the result in a browser.
 """
@@ -16,7 +16,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
-TEXT_WIDTH_IN = 6.8  # in: a figure's width, within the 7.0 in the book shows it at
+# in: a figure's width: within the 7.0 in (672 px) the book shows it at, with room for the
+# notebook's tight bounding box, which adds its padding around the figure
+TEXT_WIDTH_IN = 6.4
 FIGURE_DPI = 100  # pixels per inch of the figures as notebooks render them (the PNG's width / TEXT_WIDTH_IN)
 MIN_FONT_PT = 9.0  # pt: the smallest text a figure writes (ticks, legends, notes)
 

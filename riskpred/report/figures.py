@@ -79,8 +79,8 @@ def plot_fde_difference_map(results: pd.DataFrame, scheme: str, heatmap: RiskHea
     xc, yc = heatmap.grid.cell_centers()
     rows, cols = np.nonzero(counts)
     dots = ax.scatter(xc[cols], yc[rows], c=diff[rows, cols], cmap="bwr", norm=Normalize(-clip_m, clip_m), s=12)
-    fig.colorbar(dots, ax=ax, extend="both", label=f"{axis_label(metric)} at {horizon_s:g} s: {scheme} − {baseline}")
-    ax.set(title=f"{scheme} vs {baseline}, {heatmap.map_name}", xlabel="x (m)", ylabel="y (m)",
+    fig.colorbar(dots, ax=ax, extend="both", label=f"{axis_label(metric)} at {horizon_s:g} s, difference")
+    ax.set(title=f"{scheme}\nminus {baseline}, {heatmap.map_name}", xlabel="x (m)", ylabel="y (m)",
            xlim=heatmap.grid.extent[:2], ylim=heatmap.grid.extent[2:])
     return fig
 

@@ -219,43 +219,59 @@ def html_table(caption: str, head: str, rows: list[list[str]]) -> str:
             f"<tbody>{body}</tbody></table>")
 
 
+def _long_head(table: PaperTable, first: str) -> str:
+    """One header row: ``first`` (the row labels), then one column per horizon."""
+    horizons = list(dict.fromkeys(h for h, _ in table.values.columns))
+    return f"<tr><th>{html.escape(first)}</th>" + "".join(f"<th>@{h:g} s</th>" for h in horizons) + "</tr>"
+
+
 def to_html(table: PaperTable) -> str:
     """The table in the paper's layout as an HTML fragment: one fixed-decimal
     number per cell (best per column in bold) under the horizon and slice
-    headers; then the examples behind each column and, where a scheme has
-    several seeds, their standard deviation; then each scheme's difference to
-    the baseline with its paired-bootstrap interval on a second line."""
+    headers. Then, one row per slice and one column per horizon (narrow
+    enough for the page), the examples behind each value and, where a scheme
+    has several seeds, their standard deviation; and each scheme's difference
+    to the baseline with its paired-bootstrap interval below it."""
     d = table.spec.decimals
     columns = list(table.values.columns)
+    horizons = list(dict.fromkeys(h for h, _ in columns))
+    slices = list(dict.fromkeys(s for _, s in columns))
     best = best_cells(table)
-    head = html_head(table)
     label = {s: html.escape(SCHEME_LABELS.get(s, s)) for s in [*table.values.index, *table.diff.index]}
     values = [[label[s], *(f"<b>{_fmt(table.values.loc[s, c], d)}</b>" if best.loc[s, c]
                            else _fmt(table.values.loc[s, c], d) for c in columns)] for s in table.values.index]
     caption = f"{table.spec.caption}, {table.spec.metric_label}"
-    out = html_table(f"Table {table.spec.key}. {html.escape(caption)} (best per column in bold)", head, values)
+    out = html_table(f"Table {table.spec.key}. {html.escape(caption)} (best per column in bold)",
+                     html_head(table), values)
+
+    def spread_cell(scheme, h, sl) -> str:
+        std = table.seed_std.loc[scheme, (h, sl)] if (h, sl) in columns else np.nan
+        return "±" + _fmt(std, d) if np.isfinite(std) else "-"
+
     several = [s for s in table.values.index if (table.seeds.loc[s] > 1).any()]
-    spread = [["examples", *(str(int(table.counts[c].max())) for c in columns)]]
-    spread += [[f"{label[s]} ±", *("±" + _fmt(table.seed_std.loc[s, c], d) if np.isfinite(table.seed_std.loc[s, c])
-                                   else "-" for c in columns)] for s in several]
+    spread = [[f"examples, {html.escape(sl)}",
+               *(str(int(table.counts[(h, sl)].max())) if (h, sl) in columns else "-" for h in horizons)]
+              for sl in slices]
+    spread += [[f"{label[s]} ±, {html.escape(sl)}", *(spread_cell(s, h, sl) for h in horizons)]
+               for s in several for sl in slices]
     seeds = ", ".join(f"{SCHEME_LABELS.get(s, s)} {int(table.seeds.loc[s].max())}" for s in several)
-    out += html_table(f"Table {table.spec.key}: test examples per column"
-                       + (f"; ± the standard deviation of the mean over seeds ({html.escape(seeds)} seeds)"
-                          if several else ""), html_head(table, ""), spread)
+    out += html_table(f"Table {table.spec.key}: the test examples behind each value"
+                      + (f"; ± the standard deviation over seeds of a scheme's mean ({html.escape(seeds)} seeds)"
+                         if several else ""), _long_head(table, "slice"), spread)
     if len(table.diff.index):
         conf = round(100 * table.bootstrap.confidence)
-        diff = []
-        for s in table.diff.index:
-            row = [label[s]]
-            for c in columns:
-                low, high = table.ci_low.loc[s, c], table.ci_high.loc[s, c]
-                mark = "*" if np.isfinite(low) and (low > 0 or high < 0) else ""
-                row.append(f"{_fmt(table.diff.loc[s, c], d, True)}{mark}<br><small>{_fmt(low, d, True)}"
-                           f"<br>{_fmt(high, d, True)}</small>")
-            diff.append(row)
-        out += html_table(f"Table {table.spec.key}: difference to the baseline (negative = better) over the "
-                           f"same examples, below it the low and the high end of its {conf} % paired-bootstrap "
-                           "interval; * = the interval excludes 0", html_head(table, ""), diff)
+
+        def difference(s, h, sl):
+            low, high = table.ci_low.loc[s, (h, sl)], table.ci_high.loc[s, (h, sl)]
+            mark = "*" if np.isfinite(low) and (low > 0 or high < 0) else ""
+            return (f"{_fmt(table.diff.loc[s, (h, sl)], d + 1, True)}{mark}<br><small>[{_fmt(low, d + 1, True)}, "
+                    f"{_fmt(high, d + 1, True)}]</small>")
+
+        diff = [[f"{label[s]}, {html.escape(sl)}", *(difference(s, h, sl) for h in horizons)]
+                for s in table.diff.index for sl in slices]
+        out += html_table(f"Table {table.spec.key}: each scheme's difference to the baseline (negative = better) "
+                          f"over the same examples, below it its {conf} % paired-bootstrap interval; * = the "
+                          "interval excludes 0", _long_head(table, "scheme, slice"), diff)
     return out
 
 
