@@ -1,7 +1,7 @@
 """The built book as a reader sees it: every page in headless Chromium at 1280 px.
 
-Per page: the tables and figures wider than the text column, the smallest
-figure text on the page (pt, from each image's displayed scale and the
+Per page: the tables and figures wider than the text column, figures
+without a number and caption, the smallest figure text on the page (pt, from each image's displayed scale and the
 package's figure style: ``report.figure_style``), printed outputs that
 overflow their box, and the browser console's errors; on the results chapter
 also how far down its answer table starts. ``riskpred check-book`` prints
@@ -32,6 +32,7 @@ MEASURE = """(answerHeading) => {
     .filter(t => t.scrollWidth > column + 1).map(t => [t.scrollWidth, label(t)]);
   const figures = [...article.querySelectorAll('img')].filter(i => i.naturalWidth > 0)
     .map(i => [i.naturalWidth, i.getBoundingClientRect().width, label(i)]);
+  const uncaptioned = [...article.querySelectorAll('img')].filter(i => !i.closest('figure')).length;
   const overflowing = [...article.querySelectorAll('.cell_output pre, .output pre')]
     .filter(p => p.scrollWidth > p.clientWidth + 1).length;
   let answerTop = null;
@@ -41,7 +42,7 @@ MEASURE = """(answerHeading) => {
       .filter(t => heading.compareDocumentPosition(t) & Node.DOCUMENT_POSITION_FOLLOWING);
     if (tables.length) answerTop = tables[0].getBoundingClientRect().top + window.scrollY;
   }
-  return {column, wideTables, figures, overflowing, answerTop};
+  return {column, wideTables, figures, uncaptioned, overflowing, answerTop};
 }"""
 
 
@@ -60,6 +61,7 @@ class PageReport:
     wide_tables: list  # [scroll width px, text]
     wide_figures: list  # [displayed width px, text]
     smallest_figure_text_pt: float  # inf without figures
+    uncaptioned_figures: int  # images outside a numbered, captioned figure
     overflowing_outputs: int
     console_errors: list
     answer_top_px: float | None  # the results chapter: its answer table's top, None elsewhere
@@ -71,6 +73,8 @@ class PageReport:
             out.append(f"{len(self.wide_tables)} tables wider than the column, e.g. {self.wide_tables[0][1]!r}")
         if self.wide_figures:
             out.append(f"{len(self.wide_figures)} figures wider than the column")
+        if self.uncaptioned_figures:
+            out.append(f"{self.uncaptioned_figures} figures without a number and caption")
         if self.smallest_figure_text_pt < rules.min_figure_text_pt:
             out.append(f"figure text of {self.smallest_figure_text_pt:.1f} pt")
         if self.console_errors:
@@ -134,7 +138,7 @@ def check_pages(html_root: Path, browser: str | None = None) -> list[PageReport]
             reports.append(PageReport(
                 page=path.relative_to(html_root).as_posix(), column_px=column, wide_tables=found["wideTables"],
                 wide_figures=[[shown, text] for _, shown, text in found["figures"] if shown > column + 1],
-                smallest_figure_text_pt=min(sizes, default=float("inf")),
+                smallest_figure_text_pt=min(sizes, default=float("inf")), uncaptioned_figures=found["uncaptioned"],
                 overflowing_outputs=found["overflowing"], console_errors=errors,
                 answer_top_px=found["answerTop"] if path.name == ANSWER_PAGE else None))
         chromium.close()

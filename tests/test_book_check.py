@@ -10,7 +10,7 @@ from riskpred.report.figure_style import FIGURE_DPI, MIN_FONT_PT, TEXT_WIDTH_IN
 
 def _report(page="notebooks/01_data_analysis.html", **changes):
     values = dict(page=page, column_px=752.0, wide_tables=[], wide_figures=[], smallest_figure_text_pt=10.0,
-                  overflowing_outputs=3, console_errors=[], answer_top_px=None)
+                  uncaptioned_figures=0, overflowing_outputs=3, console_errors=[], answer_top_px=None)
     return PageReport(**{**values, **changes})
 
 
@@ -25,8 +25,8 @@ def test_each_rule_a_page_breaks_is_named_once():
     rules = BookRules()
     assert _report().failures(rules) == []  # overflowing printed lines are measured, not a rule
     broken = _report(wide_tables=[[900, "scheme seed"]], wide_figures=[[800, ""]], smallest_figure_text_pt=4.5,
-                     console_errors=["Identifier 'X' has already been declared"])
-    assert len(broken.failures(rules)) == 4
+                     uncaptioned_figures=2, console_errors=["Identifier 'X' has already been declared"])
+    assert len(broken.failures(rules)) == 5
     assert "tables wider than the column, e.g. 'scheme seed'" in broken.failures(rules)[0]
     answer = f"notebooks/{ANSWER_PAGE}"
     assert _report(answer, answer_top_px=900.0).failures(rules) == []

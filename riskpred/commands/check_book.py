@@ -12,7 +12,8 @@ def register(subparsers) -> None:
                     "per page, the tables and figures wider than the text column, the smallest figure text "
                     "(pt), printed outputs that overflow their box and the console errors; for the results "
                     "chapter also where its answer table starts. Exits 1 when a page has a table or figure "
-                    "wider than the column, figure text below 9 pt or a console error, or the answer table "
+                    "wider than the column, a figure without number and caption, figure text below 9 pt or a "
+                    "console error, or the answer table "
                     "starts below 1500 px. Needs the playwright package and Debian's chromium.")
     parser.add_argument("--html", default="book/_build/html", metavar="DIR", help="the built book's html folder")
     parser.add_argument("--browser", default=None, metavar="PATH", help="Chromium binary (default: chromium)")
@@ -30,10 +31,12 @@ def run(args: argparse.Namespace) -> int:
     reports = check_pages(html, args.browser)
     rows = [[r.page, str(len(r.wide_tables)), str(len(r.wide_figures)),
              "-" if r.smallest_figure_text_pt == float("inf") else f"{r.smallest_figure_text_pt:.1f}",
+             str(r.uncaptioned_figures),
              str(r.overflowing_outputs), str(len(r.console_errors)),
              "-" if r.answer_top_px is None else f"{r.answer_top_px:.0f}"] for r in reports]
     print("\n".join(markdown_table(["page", "wide tables", "wide figures", "smallest figure text (pt)",
-                                    "overflowing outputs", "console errors", "answer table at (px)"], rows)))
+                                    "uncaptioned figures", "overflowing outputs", "console errors",
+                                    "answer table at (px)"], rows)))
     failed = [(r.page, f) for r in reports for f in r.failures(rules)]
     for page, failure in failed:
         print(f"{page}: {failure}")
