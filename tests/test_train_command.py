@@ -215,7 +215,7 @@ def test_prediction_figure_of_a_run_draws_what_the_evaluation_scored(dataroot, t
     model, _ = load_model(out)
     both, titles = predictions_of_models({"a": model, "b": model}, load_scenes(root, version, split)[0], picks,
                                          num_samples=7)  # one set of batches, drawn again for every model
-    assert len(both) == 2 * len(examples) and titles[0].startswith("a: moving vehicle")
+    assert len(both) == 2 * len(examples) and titles[0].startswith("a\nmoving vehicle")
     for e, again in zip(examples + examples, both):
         np.testing.assert_array_equal(e.samples, again.samples)
     fig = plot_predictions(examples)

@@ -20,7 +20,8 @@ NOTHING_IN_PROGRESS = "No run is in progress now"
 INTRO = """# Committed results
 
 Small result files of runs too long for CI or the book, each written by a `riskpred` command and
-copied here unchanged; the book reads them (chapter 6 reads `eth_ucy/` and `eth_ucy_released/`). This page
+copied here unchanged; the book reads them (chapter 6 reads `eth_ucy/` and `eth_ucy_released/`,
+chapters 4 and 5 `city_study/` and `city_released/`, each with a README of its own). This page
 is generated from those files by `riskpred results-index` (a test checks that it is current).
 
 - `eth_ucy/<run>/`: `riskpred eth-ucy` on one ETH/UCY leave-one-out split (Trajectron++'s protocol:
@@ -37,9 +38,12 @@ is generated from those files by `riskpred results-index` (a test checks that it
   `riskpred import-weights --weights cache/public_data/trajectron_weights/eth_ucy/<scene>_attention_radius_3-100.npz
   --config cache/public_data/trajectron_weights/eth_ucy/<scene>_attention_radius_3.config.json
   --out cache/released_eth_ucy/<scene>` and the command in the table).
+- `city_released/<scheme>/`: the paper's released nuScenes model of the scheme, evaluated by
+  `riskpred evaluate-nuscenes` on every test example of the sample city at the study's settings
+  (its README says how to reproduce it; `city_study/README.md` describes the study beside it).
 
 Metrics: ETH/UCY most-likely (ML) and best-of-20 ADE/FDE in m at 12 steps and KDE NLL in nats under the
-full-history rule.
+full-history rule; on the sample city most-likely FDE in m and KDE NLL in nats at 3 s, per agent type.
 """
 
 CONTINUE = """## Continuing a run
@@ -89,6 +93,20 @@ def _eth_ucy_rows(folder: Path) -> list[list[str]]:
     return rows
 
 
+def _city_rows(folder: Path) -> list[list[str]]:
+    """One row per evaluation of ``riskpred evaluate-nuscenes`` in ``folder`` (a scheme each)."""
+    import json
+
+    rows = []
+    for run in sorted(p for p in folder.glob("*") if (p / "metrics.json").is_file()) if folder.is_dir() else []:
+        metrics = json.loads((run / "metrics.json").read_text())
+        at3 = {nt: m["3s"] for nt, m in metrics["by_node_type"].items() if "3s" in m}
+        text = "; ".join(f"{nt.lower()} FDE {m['fde_ml']:.3f}, NLL {m['kde_nll']:.2f}" for nt, m in sorted(at3.items()))
+        rows.append([f"`{folder.name}/{run.name}`", f"sample city {metrics['test_split']}", "released", "central",
+                     text, _commit(metrics), f"`{metrics['command']}`"])
+    return rows
+
+
 def _in_progress_section(folder: Path) -> str:
     lines = ["## eth_ucy_in_progress/<run>/", ""]
     runs = sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
@@ -104,7 +122,8 @@ def _in_progress_section(folder: Path) -> str:
 def render_readme(results_root: Path | None = None) -> str:
     """The text of ``results/README.md`` for the result files under ``results_root``."""
     root = Path(results_root) if results_root else paths.REPO_ROOT / "results"
-    rows = _eth_ucy_rows(root / "eth_ucy") + _eth_ucy_rows(root / "eth_ucy_released")
+    rows = (_eth_ucy_rows(root / "eth_ucy") + _eth_ucy_rows(root / "eth_ucy_released")
+            + _city_rows(root / "city_released"))
     header = ["run", "data", "epochs", "derivative", "metrics", "commit", "command to reproduce"]
     table = markdown_table(header, rows)
     return "\n".join([INTRO, "## Runs", "", *table, "", _in_progress_section(root / "eth_ucy_in_progress"),
