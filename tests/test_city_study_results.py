@@ -170,3 +170,32 @@ def test_a_committed_variant_changes_one_switch_of_its_study_run(variant, scheme
         compared = variant_comparison(STUDY, variant.parents[1], scheme, seed).set_index(["node_type", "metric"])
         counts = read_results(variant / RESULT_FILE).query("horizon_s == 3.0").groupby("node_type").size()
         assert compared["examples"].to_dict() == {key: counts[key[0]] for key in compared.index}
+
+
+# each evaluated baseline seed of the study beside the committed evaluation of the released baseline
+LEARNT = [(run_folder(STUDY, "baseline", seed), RELEASED / "baseline")
+          for seed in sorted(set(study_status(STUDY)["seed"]))
+          if run_evaluated(run_folder(STUDY, "baseline", seed)) and (RELEASED / "baseline" / RESULT_FILE).is_file()]
+
+
+@pytest.mark.parametrize("pair", LEARNT, ids=[_id(study) for study, _ in LEARNT])
+def test_a_committed_baseline_has_learnt_the_city(pair):
+    """What chapter 05 states of each evaluated baseline seed: on every test example it beats the
+    released nuScenes baseline, which never saw the city, on vehicle most-likely FDE and KDE NLL at
+    3 s (all and moving histories; paired 95 % interval), is no worse on pedestrians' FDE, its vehicle
+    KDE NLL is negative, and fewer than 0.1 % of its first samples land more than 100 m away."""
+    from riskpred.report.bootstrap import BootstrapConfig
+    from riskpred.report.standard import single_sample_tails
+    from riskpred.report.versus_released import released_versus_study
+
+    study, released = (read_results(run / RESULT_FILE) for run in pair)
+    frame = released_versus_study(released, study, 3.0, BootstrapConfig(n_resamples=500, seed=0))
+    verdict = frame.set_index(["node_type", "history", "metric"])["verdict"]
+    for history in ("all", "moving"):
+        for metric in ("fde_ml", "kde_nll"):
+            assert verdict[("VEHICLE", history, metric)] == "study better", (history, metric)
+    assert verdict[("PEDESTRIAN", "all", "fde_ml")] != "released better"
+    vehicles = study[(study["node_type"] == "VEHICLE") & (study["horizon_s"] == 3.0)]
+    assert np.isfinite(vehicles["kde_nll"]).all() and vehicles["kde_nll"].mean() < 0
+    far = single_sample_tails(study, 3.0).xs("VEHICLE", level="node_type")["> 100 m (%)"]
+    assert (far < 0.1).all()
