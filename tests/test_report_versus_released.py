@@ -91,8 +91,8 @@ def test_committed_evaluations_are_joined_and_displayed_in_words(tmp_path):
     released = committed_released(tmp_path)
     assert len(released) == len(study) and set(released["scheme"]) == {"baseline"}
     shown = versus_display(released_versus_study(released, study, metrics=("fde_ml",)))
-    assert shown.iloc[0][["agents", "histories", "measure", "released − study", "verdict"]].tolist() == [
-        "pedestrians", "all", "most-likely FDE (m)", "+0.25", "study better"]
+    assert shown.index[0] == ("baseline", "pedestrians", "all", "most-likely FDE (m)")
+    assert shown.iloc[0][["released − study", "verdict"]].tolist() == ["+0.25", "study better"]
     assert shown.iloc[0]["95 % interval"] == "[+0.25, +0.25]"
 
 
@@ -112,3 +112,12 @@ def test_a_sideways_jump_in_the_window_marks_the_example():
     assert sideways_examples([Scene], examples).tolist() == [False, False, True, True, True]
     with pytest.raises(ValueError, match="scene 'other' of the examples is not among the 1 scenes"):
         sideways_examples([Scene], examples.assign(scene="other"))
+
+
+def test_the_display_puts_further_columns_first_among_the_row_labels():
+    from riskpred.report.versus_released import versus_display
+
+    frame = released_versus_study(_table("baseline", 0, offset=0.1), _table("baseline", 0), metrics=("fde_ml",))
+    shown = versus_display(frame.assign(sideways_jump="yes"), first=("sideways_jump",))
+    assert list(shown.index.names) == ["sideways jump", "scheme", "agents", "histories", "measure"]
+    assert shown.index[0] == ("yes", "baseline", "pedestrians", "all", "most-likely FDE (m)")

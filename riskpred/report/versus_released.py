@@ -105,16 +105,21 @@ def committed_released(root: Path) -> pd.DataFrame:
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=list(RESULT_COLUMNS))
 
 
-def versus_display(frame: pd.DataFrame) -> pd.DataFrame:
-    """``released_versus_study`` rows as a reader's table: words for the node
-    type and metric, each number at two decimals, the interval in one cell."""
+def versus_display(frame: pd.DataFrame, first: tuple[str, ...] = ()) -> pd.DataFrame:
+    """``released_versus_study`` rows as a reader's table: the scheme, agents,
+    histories and measure (in words) as row labels, after the ``first``
+    columns of ``frame`` (e.g. ``sideways_jump``, its ``_`` written as a space),
+    each number at two decimals, the interval in one cell."""
     def number(value: float) -> str:
         return f"{value:.2f}"
 
-    return pd.DataFrame({
-        "scheme": frame["scheme"], "agents": frame["node_type"].map(AGENT_LABELS).fillna(frame["node_type"]),
+    shown = pd.DataFrame({
+        **{name.replace("_", " "): frame[name] for name in first}, "scheme": frame["scheme"],
+        "agents": frame["node_type"].map(AGENT_LABELS).fillna(frame["node_type"]),
         "histories": frame["history"], "measure": frame["metric"].map(MEASURE_LABELS).fillna(frame["metric"]),
         "examples": frame["examples"], "released": frame["released"].map(number),
         "study": frame["study"].map(number), "released − study": frame["difference"].map(lambda v: f"{v:+.2f}"),
         "95 % interval": [f"[{low:+.2f}, {high:+.2f}]" for low, high in zip(frame["low"], frame["high"])],
-        "verdict": frame["verdict"]}).reset_index(drop=True)
+        "verdict": frame["verdict"]})
+    labels = [name.replace("_", " ") for name in first] + ["scheme", "agents", "histories", "measure"]
+    return shown.set_index(labels)  # row labels, not row numbers
