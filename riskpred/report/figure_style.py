@@ -22,21 +22,6 @@ TEXT_WIDTH_IN = 6.4
 FIGURE_DPI = 100  # pixels per inch of the figures as notebooks render them (the PNG's width / TEXT_WIDTH_IN)
 MIN_FONT_PT = 9.0  # pt: the smallest text a figure writes (ticks, legends, notes)
 
-# the columns of the result tables that figures put on an axis, in words with their units
-AXIS_LABELS = {
-    "max_hist_speed": "maximum history speed (m/s)",
-    "location_weight": "location weight",
-    "fde_ml": "most-likely FDE (m)",
-    "kde_nll": "KDE NLL (nats)",
-    "path_length": "path length (m)",
-}
-
-
-def axis_label(column: str) -> str:
-    """``column`` in words with its unit (``AXIS_LABELS``), else the name as it is."""
-    return AXIS_LABELS.get(column, column)
-
-
 def page_figure(panels: int = 1, columns: int = 2, panel_height_in: float = 3.2) -> tuple[Figure, list[Axes]]:
     """A figure ``TEXT_WIDTH_IN`` wide with ``panels`` axes in rows of at most
     ``columns``, each row ``panel_height_in`` tall (constrained layout); the

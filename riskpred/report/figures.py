@@ -16,7 +16,8 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.figure_style import MIN_FONT_PT, axis_label, page_figure
+from riskpred.report.figure_style import MIN_FONT_PT, page_figure
+from riskpred.report.readable import words as axis_label
 from riskpred.report.slices import SliceConfig, binned_difference, map_bin_difference, per_example
 from riskpred.risk.heatmap import RiskHeatmap
 from riskpred.risk.paper_counts import paper_heatmaps

@@ -40,6 +40,7 @@ COLUMN_WORDS = {
     "log_likelihood": "log-likelihood (nats)",
     "max_hist_speed": "maximum history speed (m/s)",
     "location_weight": "location weight",
+    "path_length": "path length (m)",
 }
 
 

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from riskpred.data.sample_city.realism import across_heading
 from riskpred.data.scenes import SceneArrays
 
 SIDEWAYS_THRESHOLD_M = 1.0  # m across the heading in one step: a lane change of a lane width in 0.5 s
@@ -29,9 +30,8 @@ def sideways_step_m(scene: SceneArrays) -> np.ndarray:
     from frame k to k + 1 (NaN where it is absent from either frame or is no
     vehicle): the scene frame's heading (``state[..., 6]``) averaged over the two frames."""
     heading = scene.state[:, :, 6].astype(np.float64)
-    mean = np.angle(np.exp(1j * heading[:, :-1]) + np.exp(1j * heading[:, 1:]))
     step = np.diff(scene.pos_raw, axis=1)  # [A, T - 1, 2]; the scene frame is the global one shifted
-    return np.abs(-step[..., 0] * np.sin(mean) + step[..., 1] * np.cos(mean))
+    return across_heading(step[..., 0], step[..., 1], heading[:, :-1], heading[:, 1:])
 
 
 def sideways_examples(scenes: Sequence[SceneArrays], examples: pd.DataFrame,
@@ -48,12 +48,14 @@ def sideways_examples(scenes: Sequence[SceneArrays], examples: pd.DataFrame,
                              f"{len(scenes)} scenes given")
         scene = by_name[name]
         jumps = np.nan_to_num(sideways_step_m(scene), nan=0.0) > threshold_m  # [A, T - 1]
+        # jumps before each step index, so that a window's count is a difference of two entries
+        before = np.concatenate([np.zeros((len(jumps), 1), int), np.cumsum(jumps, axis=1)], axis=1)  # [A, T]
         agent = {a: k for k, a in enumerate(scene.agent_id)}
         part = examples.iloc[rows]
-        for i, (t, a) in zip(rows, zip(part["t"].to_numpy(), part["agent"].to_numpy())):
-            k = agent[a]
-            lo, hi = max(int(t) - history_steps, 0), min(int(t) + future_steps, jumps.shape[1])
-            out[i] = bool(jumps[k, lo:hi].any())
+        k = np.array([agent[a] for a in part["agent"]])
+        t = part["t"].to_numpy(int)
+        lo, hi = np.maximum(t - history_steps, 0), np.minimum(t + future_steps, jumps.shape[1])
+        out[rows] = before[k, hi] > before[k, np.minimum(lo, hi)]
     return out
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_bootstrap
+from riskpred.report.readable import words
 from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, read_results
 from riskpred.report.slices import STANDING_SPEED_MPS, paired_difference, per_example
 
@@ -92,7 +93,6 @@ def released_versus_study(released: pd.DataFrame, study: pd.DataFrame, horizon_s
     return pd.DataFrame(rows, columns=list(VERSUS_COLUMNS))
 
 
-MEASURE_LABELS = {"fde_ml": "most-likely FDE (m)", "kde_nll": "KDE NLL (nats)"}
 AGENT_LABELS = {"VEHICLE": "vehicles", "PEDESTRIAN": "pedestrians"}
 
 
@@ -116,7 +116,7 @@ def versus_display(frame: pd.DataFrame, first: tuple[str, ...] = ()) -> pd.DataF
     shown = pd.DataFrame({
         **{name.replace("_", " "): frame[name] for name in first}, "scheme": frame["scheme"],
         "agents": frame["node_type"].map(AGENT_LABELS).fillna(frame["node_type"]),
-        "histories": frame["history"], "measure": frame["metric"].map(MEASURE_LABELS).fillna(frame["metric"]),
+        "histories": frame["history"], "measure": frame["metric"].map(words),
         "examples": frame["examples"], "released": frame["released"].map(number),
         "study": frame["study"].map(number), "released − study": frame["difference"].map(lambda v: f"{v:+.2f}"),
         "95 % interval": [f"[{low:+.2f}, {high:+.2f}]" for low, high in zip(frame["low"], frame["high"])],

@@ -36,9 +36,14 @@ def sideways_steps(anns: pd.DataFrame) -> np.ndarray:
     x, y, yaw = (veh[c].to_numpy() for c in ("x", "y", "yaw"))
     pair = (scene[1:] == scene[:-1]) & (inst[1:] == inst[:-1]) & (sample[1:] - sample[:-1] == 1)
     pair &= veh["attribute"].to_numpy()[:-1] == "vehicle.moving"
-    mean_yaw = np.angle(np.exp(1j * yaw[:-1]) + np.exp(1j * yaw[1:]))
-    dx, dy = np.diff(x), np.diff(y)
-    return np.abs(-dx * np.sin(mean_yaw) + dy * np.cos(mean_yaw))[pair]
+    return across_heading(np.diff(x), np.diff(y), yaw[:-1], yaw[1:])[pair]
+
+
+def across_heading(dx: np.ndarray, dy: np.ndarray, yaw_from: np.ndarray, yaw_to: np.ndarray) -> np.ndarray:
+    """|displacement| (m) of the steps (dx, dy) across the mean of the headings (rad) at
+    their two ends: 0 for motion along a circular arc, whose chord runs along that mean."""
+    mean_yaw = np.angle(np.exp(1j * yaw_from) + np.exp(1j * yaw_to))
+    return np.abs(-dx * np.sin(mean_yaw) + dy * np.cos(mean_yaw))
 
 
 def track_table(anns: pd.DataFrame) -> pd.DataFrame:
