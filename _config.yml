@@ -11,8 +11,8 @@ execute:
   execute_notebooks: "off"
 
 sphinx:
-  # riskpred.book_sphinx: each inline script of a page once (Sphinx 7.4 writes sphinx-thebe's twice)
-  extra_extensions: ["riskpred.book_sphinx"]
+  # riskpred.book.sphinx: each inline script of a page once (Sphinx 7.4 writes sphinx-thebe's twice)
+  extra_extensions: ["riskpred.book.sphinx"]
   config:
     html_show_copyright: false
     # the colour mode of a first visit (the theme leaves it empty and logs a console error)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from riskpred.numerics import pin_portable_numerics
+from riskpred.runtime.numerics import pin_portable_numerics
 
 # before any test computes with torch, and inherited by every notebook kernel nbval
-# starts: the committed references hold on every AVX2 or AVX-512 CPU (riskpred.numerics)
+# starts: the committed references hold on every AVX2 or AVX-512 CPU (riskpred.runtime.numerics)
 pin_portable_numerics()
 
 # Notebooks that read what an earlier one writes: the experiment runs (03) and the

@@ -17,7 +17,7 @@ Each code runs in its own process: the working tree, and ``--before REV``
 exported with ``git archive`` into a temporary folder (its package on
 ``PYTHONPATH``). With ``--numerics`` instead of ``--before``, the two codes are
 this tree twice: with native numerics and with ``--portable-numerics``'s
-(``riskpred.numerics.PORTABLE_CPU_NUMERICS``: torch, MKL and oneDNN capped at
+(``riskpred.runtime.numerics.PORTABLE_CPU_NUMERICS``: torch, MKL and oneDNN capped at
 AVX2), what the capped training of the study costs on this CPU. The two
 alternate ``--repeats`` times; both read the same cached sample city
 (``RISKPRED_CACHE``, default ``cache/``). The table gives
@@ -137,7 +137,7 @@ def main() -> int:
         return 0
     if bool(args.before) == args.numerics:
         ap.error("give one of --before REV and --numerics")
-    from riskpred.numerics import PORTABLE_CPU_NUMERICS  # here, not at the top: a worker may run older code
+    from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS  # here, not at the top: a worker may run older code
 
     native = dict.fromkeys(PORTABLE_CPU_NUMERICS, "")
     peer = "portable" if args.numerics else "before"

@@ -1,6 +1,6 @@
 """The sampled ETH/UCY evaluation with and without huge pages for torch's large tensors.
 
-``riskpred`` sets ``THP_MEM_ALLOC_ENABLE=1`` (riskpred/allocator.py): torch
+``riskpred`` sets ``THP_MEM_ALLOC_ENABLE=1`` (riskpred/runtime/allocator.py): torch
 then puts allocations of 2 MB and more on transparent huge pages, so the
 per-step tensors of 2000 samples fault in 2 MiB at a time instead of 4 KiB.
 torch reads the variable once per process, so each timing is a child process,
@@ -21,8 +21,8 @@ import statistics
 import subprocess
 import sys
 
-from riskpred import paths
-from riskpred.allocator import HUGE_PAGES_VARIABLE
+from riskpred.runtime import paths
+from riskpred.runtime.allocator import HUGE_PAGES_VARIABLE
 
 CHILD = """
 import hashlib, json, resource, sys, time, torch

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import torch
 
-from riskpred import paths
 from riskpred.experiments.config import EthUcyEvalConfig
 from riskpred.experiments.eth_ucy_eval import compare_to_reference, evaluate_eth_ucy
+from riskpred.runtime import paths
 from riskpred.training.checkpoints import load_model
 from riskpred.training.import_weights import import_released_models
 

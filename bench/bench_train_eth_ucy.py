@@ -17,12 +17,12 @@ import time
 
 import torch
 
-from riskpred import paths
 from riskpred.data.config import eth_ucy_config
 from riskpred.data.eth_ucy import load_eth_ucy
 from riskpred.data.examples import ExampleBuilder, iterate_batches
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
+from riskpred.runtime import paths
 from riskpred.training.config import TrainConfig
 from riskpred.training.loop import make_optimizers, train_step
 

@@ -57,7 +57,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from riskpred import paths
 from riskpred.data.config import eth_ucy_config
 from riskpred.data.eth_ucy import load_eth_ucy
 from riskpred.data.examples import ExampleBuilder, iterate_batches
@@ -67,6 +66,7 @@ from riskpred.metrics import ade_best_of_n, fde_best_of_n, kde_nll
 from riskpred.model.config import ModelConfig
 from riskpred.model.names import original_name_table
 from riskpred.model.trajectron import Trajectron
+from riskpred.runtime import paths
 from riskpred.training.config import TrainConfig
 from riskpred.training.loop import make_optimizers, train_step
 

@@ -7,10 +7,10 @@ import argparse
 import importlib
 import sys
 
-from riskpred.allocator import request_huge_pages
+from riskpred.runtime.allocator import request_huge_pages
 from riskpred.training import provenance
 
-request_huge_pages()  # before any command imports torch and allocates (riskpred/allocator.py)
+request_huge_pages()  # before any command imports torch and allocates (riskpred/runtime/allocator.py)
 
 # Order is the order shown by --help.
 COMMAND_MODULES = (

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from riskpred import paths
+from riskpred.runtime import paths
 
 
 @pytest.fixture(scope="session")

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from riskpred import paths
-from riskpred.allocator import HUGE_PAGES_VARIABLE, request_huge_pages
+from riskpred.runtime import paths
+from riskpred.runtime.allocator import HUGE_PAGES_VARIABLE, request_huge_pages
 
 CHECKPOINT_RUN = paths.REPO_ROOT / "results" / "eth_ucy" / "eth"
 

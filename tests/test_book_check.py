@@ -1,10 +1,10 @@
-"""riskpred.book_check and riskpred.book_sphinx: the rules a built page is held to, and one script per page."""
+"""riskpred.book.check and riskpred.book.sphinx: the rules a built page is held to, and one script per page."""
 from __future__ import annotations
 
 import pytest
 
-from riskpred.book_check import ANSWER_PAGE, BookRules, PageReport, book_pages, figure_text_pt, find_chromium
-from riskpred.book_sphinx import drop_repeated_scripts
+from riskpred.book.check import ANSWER_PAGE, BookRules, PageReport, book_pages, figure_text_pt, find_chromium
+from riskpred.book.sphinx import drop_repeated_scripts
 from riskpred.report.figure_style import FIGURE_DPI, MIN_FONT_PT, TEXT_WIDTH_IN
 
 

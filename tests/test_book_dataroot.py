@@ -15,7 +15,7 @@ import pytest
 from nuscenes_fixture import write_nuscenes_fixture
 from test_train_command import _scene
 
-from riskpred import book
+from riskpred.book import runner as book
 from riskpred.cli import main
 
 VERSION = "v9.9-custom"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import nbformat
 
-from riskpred.book_layout import REMOVE_TAG, TABLE_TAG, lay_out
+from riskpred.book.layout import REMOVE_TAG, TABLE_TAG, lay_out
 
 
 def _notebooks(tmp_path):

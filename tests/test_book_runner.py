@@ -8,7 +8,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from riskpred import book
+from riskpred.book import runner as book
 from riskpred.risk.weights import SCHEMES
 
 

@@ -9,7 +9,7 @@ from test_sample_city import tiny_config
 
 from riskpred.data.sample_city import build as build_module
 from riskpred.data.sample_city import build_sample_city
-from riskpred.locks import exclusive
+from riskpred.runtime.locks import exclusive
 
 
 def test_a_second_build_of_the_same_folder_waits_and_reuses_the_first(tmp_path, monkeypatch):

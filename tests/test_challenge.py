@@ -95,7 +95,7 @@ def run(small):
     from riskpred.experiments.config import ExperimentConfig
     from riskpred.experiments.data import load_scenes
     from riskpred.experiments.study import train_scheme
-    from riskpred.paths import atomic_write_json
+    from riskpred.runtime.paths import atomic_write_json
 
     root, work = small
     scenes, _ = load_scenes(root, VERSION, "train")

@@ -27,10 +27,8 @@ import pandas as pd
 import pytest
 import torch
 
-from riskpred import paths
 from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
 from riskpred.experiments.study import summary_metrics
-from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
 from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.study import (
@@ -41,6 +39,8 @@ from riskpred.report.study import (
     study_status,
 )
 from riskpred.report.variant import COMMITTED_VARIANTS, variant_change, variant_comparison
+from riskpred.runtime import paths
+from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
 
 STUDY = paths.resolve("results/city_study")
 # the variants committed so far: (run folder, its COMMITTED_VARIANTS entry)

@@ -93,7 +93,7 @@ def _worker(rank: int, port: int, tmp: str, jobs: list) -> None:
     os.environ.update(RANK=str(rank), WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank), MASTER_ADDR="127.0.0.1",
                       MASTER_PORT=str(port))
     torch.set_num_threads(1)
-    from riskpred import paths
+    from riskpred.runtime import paths
 
     written: list[str] = []
     original_write = paths.atomic_write  # every file the training loop writes goes through it

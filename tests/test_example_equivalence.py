@@ -118,7 +118,7 @@ import numpy as np
 import pytest
 import torch
 
-from riskpred import paths
+from riskpred.runtime import paths
 
 ORIGINAL = os.environ.get("RISKPRED_ORIGINAL_TRAJECTRON")
 pytestmark = pytest.mark.original_code

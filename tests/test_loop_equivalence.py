@@ -57,8 +57,8 @@ import torch
 from test_model_equivalence import _float64_factories, _models, _zeros, original_arguments
 from torch import nn, optim
 
-from riskpred import paths
 from riskpred.model.names import original_name_table
+from riskpred.runtime import paths
 from riskpred.training.config import TrainConfig
 from riskpred.training.loop import make_optimizers, train_step
 

@@ -13,7 +13,7 @@ import ast
 import nbformat
 import pytest
 
-from riskpred import book
+from riskpred.book import runner as book
 
 REFERENCE_DIR = book.REPO_ROOT / "tests" / "nbval_reference"
 PLAN = book.book_plan(book.load_profile("ci"))

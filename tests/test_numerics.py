@@ -1,4 +1,4 @@
-"""The CPU numerics the tests and the nbval references run under (riskpred.numerics)."""
+"""The CPU numerics the tests and the nbval references run under (riskpred.runtime.numerics)."""
 from __future__ import annotations
 
 import os
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from riskpred.numerics import PORTABLE_CPU_NUMERICS, pin_portable_numerics
+from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS, pin_portable_numerics
 
 
 def test_pinning_sets_what_is_missing_and_keeps_what_the_caller_set():

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from riskpred import paths
-from riskpred.paths import atomic_write
+from riskpred.runtime import paths
+from riskpred.runtime.paths import atomic_write
 
 
 def test_atomic_write_gives_the_umask_mode_not_the_temp_files(tmp_path):

@@ -5,7 +5,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from riskpred import paths
 from riskpred.experiments.study_plan import pending_runs
 from riskpred.report.figures import plot_training_losses
 from riskpred.report.results import RESULT_FILE
@@ -23,6 +22,7 @@ from riskpred.report.study import (
 from riskpred.report.variant import COMMITTED_VARIANTS
 from riskpred.risk import Grid, RiskHeatmap, normalize_counts, save_heatmaps
 from riskpred.risk.weights import SCHEMES
+from riskpred.runtime import paths
 from riskpred.training.checkpoints import load_checkpoint, partial_file
 from riskpred.training.run_lock import exclusive_run
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import re
 
-from riskpred import paths
+from riskpred.runtime import paths
 
 RESULTS = paths.REPO_ROOT / "results"
 

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import shutil
 
-from riskpred import paths
 from riskpred.cli import main
 from riskpred.report.results_index import NOTHING_IN_PROGRESS, render_readme
+from riskpred.runtime import paths
 
 RESULTS = paths.REPO_ROOT / "results"
 

@@ -13,9 +13,9 @@ from nuscenes_fixture import FixtureAgent, FixtureScene, straight, write_nuscene
 from riskpred import cli
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.metric_columns import STANDARD_COLUMNS
-from riskpred.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.report.results import RESULT_COLUMNS
 from riskpred.report.slices import SLICE_LABEL_COLUMNS
+from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.training.checkpoints import load_checkpoint
 
 T = 14
@@ -98,7 +98,7 @@ def test_train_rejects_bad_epochs(capsys):
 
 
 def test_portable_numerics_are_pinned_before_anything_runs(capsys, monkeypatch):
-    """--portable-numerics sets riskpred.numerics' variables first, before the
+    """--portable-numerics sets riskpred.runtime.numerics' variables first, before the
     arguments are even checked (torch reads them when it first computes)."""
     from riskpred.commands import train as train_command
 

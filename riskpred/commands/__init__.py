@@ -1,7 +1,7 @@
 """Sub-commands of ``riskpred`` (one module each) and the arguments they share."""
 from __future__ import annotations
 
-from riskpred.devices import check_device
+from riskpred.runtime.devices import check_device
 
 __all__ = ["add_device_arguments", "add_tensorboard_argument", "apply_threads", "check_device",
            "check_tensorboard", "dataclass_defaults"]

@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from riskpred import book
-from riskpred.numerics import pin_portable_numerics
+from riskpred.book import runner as book
+from riskpred.runtime.numerics import pin_portable_numerics
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--reference", action="store_true",
                         help="write the executed notebooks as committed references (tests/nbval_reference): "
                              "without the run's paths, times and state file, executed with the CPU numerics "
-                             "that make them hold on any AVX2 or AVX-512 machine (riskpred.numerics)")
+                             "that make them hold on any AVX2 or AVX-512 machine (riskpred.runtime.numerics)")
     parser.add_argument("--jobs", type=int, default=1,
                         help="notebooks executed at once, each once those it reads have finished (default 1)")
     parser.set_defaults(func=run)

@@ -1,4 +1,4 @@
-"""``riskpred check-book``: the built book in headless Chromium, page by page (``riskpred.book_check``)."""
+"""``riskpred check-book``: the built book in headless Chromium, page by page (``riskpred.book.check``)."""
 from __future__ import annotations
 
 import argparse
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from riskpred.book_check import BookRules, check_pages
+    from riskpred.book.check import BookRules, check_pages
     from riskpred.report.markdown import markdown_table
 
     html = Path(args.html)

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 from riskpred.commands import check_device, dataclass_defaults
-from riskpred.numerics import pin_portable_numerics
+from riskpred.runtime.numerics import pin_portable_numerics
 
 
 def register(subparsers) -> None:
@@ -42,7 +42,7 @@ def register(subparsers) -> None:
     parser.add_argument("--most-likely-mode", default=default["most_likely_mode"], choices=MOST_LIKELY_MODES)
     parser.add_argument("--device", default=default["device"], help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--portable-numerics", action="store_true",
-                        help="pin the CPU kernels to AVX2 (riskpred.numerics), as the study's runs evaluate")
+                        help="pin the CPU kernels to AVX2 (riskpred.runtime.numerics), as the study's runs evaluate")
     parser.add_argument("--out", required=True, help="output folder")
     parser.set_defaults(func=run)
 

@@ -52,7 +52,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from riskpred.experiments import challenge
-    from riskpred.paths import atomic_write_json
+    from riskpred.runtime.paths import atomic_write_json
 
     check_device(args.device)
     apply_threads(args.threads)

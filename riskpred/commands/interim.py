@@ -7,7 +7,7 @@ import shlex
 from pathlib import Path
 
 from riskpred.commands import add_device_arguments, apply_threads, check_device
-from riskpred.numerics import pin_portable_numerics
+from riskpred.runtime.numerics import pin_portable_numerics
 
 # the columns --out puts before the printed ones
 INDEX = ("epoch", "batch_stride", "horizon_s")
@@ -32,7 +32,7 @@ def register(subparsers) -> None:
                         help="also write the rows of every evaluated epoch to CSV (columns: epoch, batch_stride, "
                              "horizon_s and those printed), whole once every epoch is evaluated")
     parser.add_argument("--portable-numerics", action="store_true",
-                        help="cap torch, MKL and oneDNN at AVX2 (riskpred/numerics.py), as riskpred train "
+                        help="cap torch, MKL and oneDNN at AVX2 (riskpred/runtime/numerics.py), as riskpred train "
                              "--portable-numerics evaluates: the batches' most-likely errors are then the ones "
                              "the run's full evaluation will commit")
     add_device_arguments(parser)
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         import pandas as pd
 
-        from riskpred import paths
+        from riskpred.runtime import paths
 
         table = pd.concat(tables, ignore_index=True)
         table = table[[*INDEX, *[c for c in table.columns if c not in INDEX]]]

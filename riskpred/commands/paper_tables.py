@@ -16,8 +16,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from riskpred import paths
     from riskpred.report.paper_reference import PAPER_TABLES, write_paper_tables
+    from riskpred.runtime import paths
 
     out = args.out or PAPER_TABLES
     rows = write_paper_tables(args.paper, out)

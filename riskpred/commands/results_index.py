@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from riskpred import paths
+from riskpred.runtime import paths
 
 
 def register(subparsers) -> None:

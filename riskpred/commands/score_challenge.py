@@ -38,7 +38,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from riskpred.experiments import challenge_scoring as scoring
-    from riskpred.paths import atomic_write_json
+    from riskpred.runtime.paths import atomic_write_json
 
     records = scoring.read_predictions(args.predictions)
     out = Path(args.out) if args.out else None

@@ -8,8 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from riskpred import paths
 from riskpred.commands import check_device
+from riskpred.runtime import paths
 
 STATUS_COLUMNS = ["scheme", "seed", "state", "running", "train_hours", "timed_epochs", "eval_hours"]
 

@@ -14,7 +14,7 @@ import shutil
 from pathlib import Path
 
 from riskpred.commands import add_tensorboard_argument, check_device, check_tensorboard, dataclass_defaults
-from riskpred.numerics import pin_portable_numerics
+from riskpred.runtime.numerics import pin_portable_numerics
 from riskpred.training.run_lock import exclusive_run
 
 
@@ -66,9 +66,9 @@ def register(subparsers) -> None:
                         help="split to evaluate on (default: val; mini_val for v1.0-mini; 'test', else 'val', "
                              "of splits.json)")
     parser.add_argument("--portable-numerics", action="store_true",
-                        help="cap torch, MKL and oneDNN at their AVX2 code (riskpred.numerics), as the tests do: "
-                             "the evaluation then gives the same floats on any AVX2 or AVX-512 machine, so the "
-                             "committed study's audit can require them (slower on AVX-512)")
+                        help="cap torch, MKL and oneDNN at their AVX2 code (riskpred.runtime.numerics), as the "
+                             "tests do: the evaluation then gives the same floats on any AVX2 or AVX-512 machine, so "
+                             "the committed study's audit can require them (slower on AVX-512)")
     parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, metavar="BATCHES",
                         help="also save the epoch in progress after every this many of its batches (the "
                              "partial_epoch.pt beside the epoch files), so that a run stopped within an epoch "

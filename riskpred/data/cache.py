@@ -13,8 +13,8 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from riskpred.notices import describe, warn
-from riskpred.paths import atomic_write_json
+from riskpred.runtime.notices import describe, warn
+from riskpred.runtime.paths import atomic_write_json
 
 from .config import DataConfig
 from .examples import example_index

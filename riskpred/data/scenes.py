@@ -14,8 +14,8 @@ from typing import Optional
 
 import numpy as np
 
-from riskpred.notices import describe
-from riskpred.paths import atomic_write
+from riskpred.runtime.notices import describe
+from riskpred.runtime.paths import atomic_write
 
 SCHEMA_VERSION = 3  # 3: a frozen vehicle's last_frame may lie past the scene's last frame
 # (2: 0/255 map rasters stored as packed bits, ``<field>_bits`` + ``<field>_shape``)

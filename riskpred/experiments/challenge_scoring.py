@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from riskpred.data.nuscenes import NUSCENES_LOCATIONS
-from riskpred.notices import describe
+from riskpred.runtime.notices import describe
 
 FIELDS = ("instance", "sample", "prediction", "probabilities")
 DEFAULT_CONFIG = "predict_2020_icra.json"  # the devkit's challenge config

@@ -17,13 +17,13 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from riskpred import paths
 from riskpred.data.cache import cached_scene_set
 from riskpred.data.config import DataConfig, nuscenes_config
 from riskpred.data.nuscenes import dataroot_fingerprint
 from riskpred.data.scenes import SceneArrays
-from riskpred.notices import describe, warn
 from riskpred.risk import HeatmapConfig, RiskHeatmap, build_heatmap, location_weights
+from riskpred.runtime import paths
+from riskpred.runtime.notices import describe, warn
 
 SAMPLE_CITY_VERSION = "v1.0-sumo"
 

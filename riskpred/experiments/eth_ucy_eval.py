@@ -28,7 +28,6 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from riskpred import paths
 from riskpred.data.config import DataConfig, eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS, read_eth_ucy_file
 from riskpred.data.examples import ExampleBuilder, iterate_batches
@@ -38,6 +37,7 @@ from riskpred.experiments.sampling import next_seed, seeded_draws
 from riskpred.metrics import ade_best_of_n, ade_most_likely, fde_best_of_n, fde_most_likely, kde_nll, valid_steps
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.results import column_means
+from riskpred.runtime import paths
 from riskpred.training.checkpoints import load_model
 
 KEY_COLUMNS = ("scene", "t", "node")  # with "file" where a split has several: one agent at one time

@@ -33,7 +33,6 @@ from typing import Optional
 import pandas as pd
 import torch
 
-from riskpred import paths
 from riskpred.data.config import DataConfig
 from riskpred.data.eth_ucy import load_eth_ucy
 from riskpred.data.examples import ExampleBuilder
@@ -41,8 +40,9 @@ from riskpred.experiments.config import HISTORY_RULES, METRIC_KEYS, PRIMARY_RULE
 from riskpred.experiments.eth_ucy_eval import evaluate_eth_ucy, published_eth_ucy_table, require_eth_ucy_model
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
-from riskpred.paths import atomic_write_json
 from riskpred.report.results import column_means
+from riskpred.runtime import paths
+from riskpred.runtime.paths import atomic_write_json
 from riskpred.training import distributed
 from riskpred.training.checkpoints import load_model
 from riskpred.training.loop import TrainResult, train

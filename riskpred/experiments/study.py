@@ -15,7 +15,6 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from riskpred import paths
 from riskpred.data.config import DataConfig, nuscenes_config
 from riskpred.data.examples import Counted, ExampleBuilder, example_index, iterate_batches, strided
 from riskpred.data.scenes import SceneArrays
@@ -33,11 +32,12 @@ from riskpred.experiments.near_miss import (
 from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
-from riskpred.numerics import PORTABLE_CPU_NUMERICS
-from riskpred.paths import atomic_write_json
 from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
 from riskpred.report.slices import slice_labels
 from riskpred.risk import RiskHeatmap, weight_batch
+from riskpred.runtime import paths
+from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
+from riskpred.runtime.paths import atomic_write_json
 from riskpred.training import distributed
 from riskpred.training.checkpoints import epoch_folder, load_model
 from riskpred.training.config import TrainConfig
@@ -243,7 +243,7 @@ def evaluate_into(model: Trajectron, data: ExperimentData, heatmaps: dict[str, R
     ``record``: what the caller knows of the model) and ``config.json`` in ``out_dir``."""
     started = time.perf_counter()
     table = evaluate(model, data.test_scenes, heatmaps, cfg, progress=progress)
-    # what the evaluation cost, and the CPU numerics it ran with (riskpred.numerics: set, the floats
+    # what the evaluation cost, and the CPU numerics it ran with (riskpred.runtime.numerics: set, the floats
     # are those of any AVX2 or AVX-512 machine); metadata only
     evaluation = {"seconds": round(time.perf_counter() - started, 3), "device": str(cfg.device),
                   "torch_threads": torch.get_num_threads(),

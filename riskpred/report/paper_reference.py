@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from riskpred import paths
 from riskpred.report.slices import (
     PEDESTRIAN_LOCATION_SLICES,
     SPEED_SLICES,
@@ -37,6 +36,7 @@ from riskpred.report.slices import (
     ordered_schemes,
 )
 from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS, PaperTable, TableSpec, html_head, html_table
+from riskpred.runtime import paths
 
 PAPER_SOURCE = "paper (nuScenes v1.0-trainval)"  # column label of the paper's values
 OURS_SOURCE = "this build"  # column label of this build's values

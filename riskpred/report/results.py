@@ -44,7 +44,7 @@ from typing import Mapping
 
 import pandas as pd
 
-from riskpred.paths import atomic_write, atomic_write_text
+from riskpred.runtime.paths import atomic_write, atomic_write_text
 
 RESULT_FILE = "per_example.csv.gz"  # a run folder's result table
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from riskpred import paths
 from riskpred.report.markdown import markdown_table
 from riskpred.report.validation import load_runs, reproduce_command
+from riskpred.runtime import paths
 
 NOTHING_IN_PROGRESS = "No run is in progress now"
 

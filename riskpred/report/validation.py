@@ -22,10 +22,10 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from riskpred import paths
 from riskpred.data.eth_ucy import SPLITS
 from riskpred.experiments.config import HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
 from riskpred.report.figure_style import MIN_FONT_PT, page_figure
+from riskpred.runtime import paths
 
 METRIC_LABELS = {"ml_ade": "ML ADE", "ml_fde": "ML FDE", "best_of_20_ade": "best-of-20 ADE",
                  "best_of_20_fde": "best-of-20 FDE", "kde_nll": "KDE NLL"}  # the published table's names

@@ -22,9 +22,9 @@ from typing import Mapping
 import numpy as np
 from tqdm import tqdm
 
-from riskpred.notices import describe
-from riskpred.paths import atomic_write
 from riskpred.risk.grid import DEFAULT_BINS, Grid
+from riskpred.runtime.notices import describe
+from riskpred.runtime.paths import atomic_write
 
 ROLE_OTHER = 0
 ROLE_MOVING_VEHICLE = 1

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from riskpred import paths
 from riskpred.risk.grid import Grid
 from riskpred.risk.heatmap import RiskHeatmap, normalize_counts
+from riskpred.runtime import paths
 
 PAPER_MAPS = ("boston-seaport", "singapore-onenorth", "singapore-queenstown", "singapore-hollandvillage")
 PAPER_BINS = 100
@@ -33,7 +33,7 @@ SUMMARY_THRESHOLDS = (3.25, 7.75)
 
 
 def default_paper_dir() -> Path:
-    """``<shared data>/nuscenes_risk_heatmaps`` (see ``riskpred.paths.shared_data``)."""
+    """``<shared data>/nuscenes_risk_heatmaps`` (see ``riskpred.runtime.paths.shared_data``)."""
     return paths.shared_data() / "nuscenes_risk_heatmaps"
 
 

@@ -42,10 +42,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from riskpred import paths
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
-from riskpred.notices import describe, warn
+from riskpred.runtime import paths
+from riskpred.runtime.notices import describe, warn
 from riskpred.training.config import TrainConfig
 
 

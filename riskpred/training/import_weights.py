@@ -29,9 +29,9 @@ import torch
 from riskpred.model.config import DynamicsLimits, ModelConfig
 from riskpred.model.names import original_name_table
 from riskpred.model.trajectron import Trajectron
-from riskpred.notices import describe
-from riskpred.paths import atomic_write_json
 from riskpred.risk.weights import SCHEMES
+from riskpred.runtime.notices import describe
+from riskpred.runtime.paths import atomic_write_json
 from riskpred.training.checkpoints import checkpoint_path, save_checkpoint
 from riskpred.training.config import TrainConfig
 

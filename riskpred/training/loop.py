@@ -49,7 +49,7 @@ from tqdm import tqdm
 
 from riskpred.data.batch import Batch
 from riskpred.model.trajectron import Trajectron
-from riskpred.paths import atomic_write_json
+from riskpred.runtime.paths import atomic_write_json
 from riskpred.training import distributed
 from riskpred.training.checkpoints import (
     check_resumable,

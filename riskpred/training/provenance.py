@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
-from riskpred import paths
+from riskpred.runtime import paths
 
 # Set by the riskpred command for itself and the processes it starts (notebook kernels,
 # torchrun workers), so a result written in any of them names the command a user typed.

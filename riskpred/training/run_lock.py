@@ -3,7 +3,7 @@
 Two processes training into one folder (two ``riskpred study`` started on a
 two-core machine, a command typed twice) would each resume from the same
 epoch file and overwrite each other's epochs. The first process holds
-``riskpred.locks.exclusive`` on a file beside the folder,
+``riskpred.runtime.locks.exclusive`` on a file beside the folder,
 ``.<name>.train-lock`` (beside, not inside: ``--fresh`` deletes the folder);
 a second one is refused in one line before it writes anything. The kernel
 releases the lock when its holder exits, however it exits, so a crash leaves
@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 from typing import Iterator
 
-from riskpred import locks
+from riskpred.runtime import locks
 
 
 def lock_path(out: str | os.PathLike) -> Path:

@@ -2,7 +2,7 @@
 
 ``fetch_public_data`` downloads what is missing (``fetch.py``, checked against
 the packaged ``manifest.tsv``) and lays it out as the rest of the package reads
-it (``layout.py``), under ``riskpred.paths.shared_data()``.
+it (``layout.py``), under ``riskpred.runtime.paths.shared_data()``.
 """
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ def fetch_public_data(what: str = "all", dest: Optional[Path] = None, mirror: Op
                       progress: bool = True) -> dict:
     """Fetch the releases of group ``what`` into ``dest`` (default: the public-data
     folder) and install them; ``{"dest", "fetched", "present", "installed"}``."""
-    from riskpred import paths
     from riskpred.data.public.fetch import fetch
+    from riskpred.runtime import paths
 
     dest = Path(dest) if dest else paths.shared_data()
     releases = select(load_manifest(), what)
@@ -32,8 +32,8 @@ def missing_public_data(groups, root: Optional[Path] = None) -> Optional[str]:
     """None when every file that ``fetch-data`` installs for ``groups`` is in
     ``root`` (default: the public-data folder); else one line saying what is
     missing and the command that fetches it."""
-    from riskpred import paths
     from riskpred.data.public.layout import installed_name
+    from riskpred.runtime import paths
 
     root = Path(root) if root else paths.shared_data()
     groups = list(groups)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
-from riskpred.paths import file_sha256
+from riskpred.runtime.paths import file_sha256
 
 MANIFEST = Path(__file__).with_name("manifest.tsv")
 GROUPS = ("eth_ucy", "weights", "heatmaps")
@@ -169,7 +169,7 @@ def fetch(releases: list[Release], folder: Path, mirror: Optional[str] = None, p
 
 def copy_release(source: Path, target: Path) -> None:
     """A plain copy of a downloaded text release into the layout riskpred reads."""
-    from riskpred.paths import atomic_write
+    from riskpred.runtime.paths import atomic_write
 
     with open(source, "rb") as handle:
         atomic_write(target, lambda out: shutil.copyfileobj(handle, out))

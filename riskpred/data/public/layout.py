@@ -1,6 +1,6 @@
 """Lay the downloaded releases out as riskpred reads them, converting checkpoints to arrays.
 
-The public-data folder (``riskpred.paths.shared_data()``) holds:
+The public-data folder (``riskpred.runtime.paths.shared_data()``) holds:
 
 - ``original_releases/<file>``: the downloads, byte for byte (``fetch.py``);
 - ``eth_ucy/<split>/{train,val,test}/*.txt``: copies of the ETH/UCY text files;
@@ -22,7 +22,7 @@ import numpy as np
 
 from riskpred.data.public.fetch import Release, copy_release
 from riskpred.data.public.legacy_torch import read_module_arrays
-from riskpred.paths import atomic_write
+from riskpred.runtime.paths import atomic_write
 
 DOWNLOADS = "original_releases"
 

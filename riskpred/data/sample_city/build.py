@@ -25,7 +25,7 @@ import sumolib
 from tqdm import tqdm
 
 from riskpred.data.nuscenes import PREDICTION_SPLIT_FILE
-from riskpred.locks import exclusive
+from riskpred.runtime.locks import exclusive
 
 from . import export, map_expansion
 from .config import SampleCityConfig

@@ -26,9 +26,9 @@ from typing import Any
 
 import yaml
 
-from riskpred.book_layout import lay_out
-from riskpred.paths import REPO_ROOT, atomic_write_json
+from riskpred.book.layout import lay_out
 from riskpred.risk.weights import SCHEMES
+from riskpred.runtime.paths import REPO_ROOT, atomic_write_json
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 PROFILE_DIR = NOTEBOOK_DIR / "profiles"
@@ -380,8 +380,8 @@ def preflight(parameters: dict[str, Any]) -> None:
     default) has scenes in it. Raises ValueError / FileNotFoundError with one
     line naming the split or path and the option to pass; the embedded sample
     city (no dataroot) is built by the first chapter and needs no check."""
-    from riskpred.devices import check_device
     from riskpred.experiments.data import checked_splits, dataset_location
+    from riskpred.runtime.devices import check_device
 
     check_device(str(parameters.get("device", "cpu")))
     if not parameters.get("dataroot"):
