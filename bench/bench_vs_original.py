@@ -60,13 +60,13 @@ import torch
 from riskpred.data.config import eth_ucy_config
 from riskpred.data.eth_ucy import load_eth_ucy
 from riskpred.data.examples import ExampleBuilder, iterate_batches
-from riskpred.experiments.config import HISTORY_RULES, PRIMARY_RULE
 from riskpred.experiments.eth_ucy_eval import load_test_files
 from riskpred.metrics import ade_best_of_n, fde_best_of_n, kde_nll
 from riskpred.model.config import ModelConfig
 from riskpred.model.names import original_name_table
 from riskpred.model.trajectron import Trajectron
 from riskpred.runtime import paths
+from riskpred.schema.eth_ucy import HISTORY_RULES, PRIMARY_RULE
 from riskpred.training.config import TrainConfig
 from riskpred.training.loop import make_optimizers, train_step
 

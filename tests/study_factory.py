@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pandas as pd
 
-from riskpred.report.results import RESULT_FILE
-from riskpred.report.study import run_folder
+from riskpred.schema.results import RESULT_FILE
+from riskpred.schema.runs import run_folder
 
 GAIN = 0.5  # m: location_risk's most-likely FDE is the baseline's minus this, on every vehicle
 

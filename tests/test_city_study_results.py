@@ -26,21 +26,17 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from committed_study import COMMITTED_VARIANTS
 
 from riskpred.experiments.audit import AUDITED_COLUMNS, audit_run
 from riskpred.experiments.study import summary_metrics
 from riskpred.report.replicas import SAME_PEDESTRIAN_WEIGHTS, compare_pedestrians, trained_portably
-from riskpred.report.results import RESULT_FILE, read_results
-from riskpred.report.study import (
-    EPOCH_RECORD,
-    run_evaluated,
-    run_folder,
-    study_epoch_records,
-    study_status,
-)
-from riskpred.report.variant import COMMITTED_VARIANTS, variant_change, variant_comparison
+from riskpred.report.study import EPOCH_RECORD, study_epoch_records, study_status
+from riskpred.report.variant import variant_change, variant_comparison
 from riskpred.runtime import paths
 from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
+from riskpred.schema.results import RESULT_FILE, read_results
+from riskpred.schema.runs import run_evaluated, run_folder
 
 STUDY = paths.resolve("results/city_study")
 # the variants committed so far: (run folder, its COMMITTED_VARIANTS entry)

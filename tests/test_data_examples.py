@@ -332,7 +332,7 @@ def test_vehicle_tracks_are_classed_ego_stationary_curvy_or_straight():
 
 
 def test_latent_batches_as_trained_are_rotated_and_repeat_the_curvy_tracks():
-    from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches
+    from riskpred.experiments.latent import LatentDiagnosticsConfig, latent_batches
 
     arc = np.stack([10 * np.cos(np.linspace(0, 2.5, T)), 10 * np.sin(np.linspace(0, 2.5, T))], -1) + 50
     scene = make_scene([(0, line(0, 0, 5, 0)), (0, arc)], ["VEHICLE", "VEHICLE"])

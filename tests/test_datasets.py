@@ -11,7 +11,7 @@ import torch
 
 from riskpred.data.scenes import ROLE_MOVING_VEHICLE, ROLE_VRU, SceneArrays
 from riskpred.experiments import data as datasets
-from riskpred.report.results import collect_results
+from riskpred.schema.results import collect_results
 
 
 def _scene(name: str, map_name: str, frame, xy, role, frames: int = 4) -> SceneArrays:

@@ -13,11 +13,12 @@ import pytest
 import torch
 
 from riskpred import cli
-from riskpred.experiments.config import HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
+from riskpred.experiments.config import EthUcyRunConfig
 from riskpred.experiments.eth_ucy_run import evaluate_split, published_row, training_data
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.validation import validation_table
+from riskpred.schema.eth_ucy import HISTORY_RULES, METRIC_KEYS
 from riskpred.training.checkpoints import load_checkpoint
 
 

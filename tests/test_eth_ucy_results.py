@@ -21,11 +21,12 @@ import pytest
 
 from riskpred.data.config import eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS
-from riskpred.experiments.config import HISTORY_RULES, PRIMARY_RULE, EthUcyEvalConfig, EthUcyRunConfig
+from riskpred.experiments.config import EthUcyEvalConfig, EthUcyRunConfig
 from riskpred.experiments.eth_ucy_eval import evaluate_eth_ucy, key_columns
 from riskpred.experiments.eth_ucy_run import training_data
 from riskpred.model.config import ModelConfig
 from riskpred.runtime import paths
+from riskpred.schema.eth_ucy import HISTORY_RULES, PRIMARY_RULE
 from riskpred.training.checkpoints import checkpoint_segments, load_checkpoint, load_model, resolved_config
 
 RESULTS = paths.REPO_ROOT / "results" / "eth_ucy"

@@ -7,7 +7,7 @@ import pytest
 
 from riskpred.report import BootstrapConfig, build_paper_tables
 from riskpred.report.claims import Claim, check_claims, seeds_evaluated, verdict, verdict_counts
-from riskpred.report.results import RESULT_COLUMNS
+from riskpred.schema.results import RESULT_COLUMNS
 
 
 def test_verdict_signs():

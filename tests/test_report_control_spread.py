@@ -8,10 +8,7 @@ import pytest
 import torch
 from model_factory import make_batch
 
-from riskpred.model.config import ModelConfig
-from riskpred.model.latent import all_one_hot
-from riskpred.model.trajectron import Trajectron
-from riskpred.report.control_spread import (
+from riskpred.experiments.control_spread import (
     SPREAD_COLUMNS,
     ControlSpreadConfig,
     compare_control_spread,
@@ -23,6 +20,9 @@ from riskpred.report.control_spread import (
     summarize_control_spread,
     wide_share_column,
 )
+from riskpred.model.config import ModelConfig
+from riskpred.model.latent import all_one_hot
+from riskpred.model.trajectron import Trajectron
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -9,15 +9,15 @@ import pytest
 import torch
 from model_factory import make_batch
 
-from riskpred.model.config import ModelConfig
-from riskpred.model.trajectron import Trajectron
-from riskpred.report.latent import (
+from riskpred.experiments.latent import (
     DIAGNOSTIC_COLUMNS,
     LatentDiagnosticsConfig,
     latent_diagnostics,
     prior_concentration,
     summarize_latent,
 )
+from riskpred.model.config import ModelConfig
+from riskpred.model.trajectron import Trajectron
 from riskpred.training.checkpoints import checkpoint_path, load_model, save_checkpoint
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -104,7 +104,7 @@ def test_load_run_finds_checkpoints_in_the_train_layout(tmp_path):
 
 
 def test_compare_latent_stacks_models_on_the_same_examples():
-    from riskpred.report.latent import compare_latent
+    from riskpred.experiments.latent import compare_latent
 
     a, b = _tiny_model("PEDESTRIAN")
     torch.manual_seed(5)

@@ -12,8 +12,9 @@ from riskpred.report.replicas import (
     seed_scale,
     trained_portably,
 )
-from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE
-from riskpred.report.study import run_folder, study_status
+from riskpred.report.study import study_status
+from riskpred.schema.results import RESULT_COLUMNS, RESULT_FILE
+from riskpred.schema.runs import run_folder
 
 
 def _table(shift: float, agents: int = 30) -> pd.DataFrame:

@@ -4,9 +4,9 @@ import pandas as pd
 import pytest
 
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.results import RESULT_COLUMNS
 from riskpred.report.slices import SliceConfig, paired_difference, per_example, slice_labels, slice_masks
 from riskpred.report.tables import TABLE_SPECS, build_table
+from riskpred.schema.results import RESULT_COLUMNS
 
 
 def _rows(examples, horizons=(1.0,)) -> pd.DataFrame:

@@ -4,14 +4,12 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from committed_study import COMMITTED_VARIANTS
 
 from riskpred.experiments.study_plan import pending_runs
 from riskpred.report.figures import plot_training_losses
-from riskpred.report.results import RESULT_FILE
 from riskpred.report.study import (
-    STUDY_SEEDS,
     evaluated_results,
-    run_folder,
     study_complete,
     study_heatmaps,
     study_losses,
@@ -19,12 +17,13 @@ from riskpred.report.study import (
     study_summary,
     study_versus_constant_velocity,
 )
-from riskpred.report.variant import COMMITTED_VARIANTS
 from riskpred.risk import Grid, RiskHeatmap, normalize_counts, save_heatmaps
 from riskpred.risk.weights import SCHEMES
 from riskpred.runtime import paths
+from riskpred.runtime.run_lock import exclusive_run
+from riskpred.schema.results import RESULT_FILE
+from riskpred.schema.runs import STUDY_SEEDS, run_folder
 from riskpred.training.checkpoints import load_checkpoint, partial_file
-from riskpred.training.run_lock import exclusive_run
 
 
 def _run(study, scheme, seed, epochs, seconds=None, planned=12, evaluated=False, eval_seconds=None):

@@ -9,9 +9,9 @@ from study_factory import run as _run
 
 from riskpred import cli
 from riskpred.report.bootstrap import BootstrapConfig
-from riskpred.report.study import STUDY_SEEDS
 from riskpred.report.study_report import study_report
 from riskpred.risk.weights import SCHEMES
+from riskpred.schema.runs import STUDY_SEEDS
 
 
 @pytest.fixture

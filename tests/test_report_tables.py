@@ -17,9 +17,9 @@ from riskpred.report import (
     to_html,
     to_markdown,
 )
-from riskpred.report.results import RESULT_COLUMNS, read_results, write_results
 from riskpred.report.slices import SLICE_LABEL_COLUMNS, slice_labels
 from riskpred.report.tables import TABLE_SPECS, best_cells
+from riskpred.schema.results import RESULT_COLUMNS, read_results, write_results
 
 SCHEMES = {"baseline": 0.0, "location_risk": -0.1, "non_stationary": 0.05, "location_risk+non_stationary": 0.02}
 HORIZONS = (1.0, 2.0, 3.0, 4.0)

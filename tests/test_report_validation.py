@@ -11,9 +11,10 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from riskpred.experiments.config import METRIC_KEYS
+from riskpred.experiments.eth_ucy_run import reproduce_command
 from riskpred.report import validation
 from riskpred.report.validation import validation_table
+from riskpred.schema.eth_ucy import METRIC_KEYS
 
 PUBLISHED = {"ml_ade": 0.30, "ml_fde": 0.79, "best_of_20_ade": 0.15, "best_of_20_fde": 0.33, "kde_nll": -1.13}
 
@@ -155,7 +156,7 @@ def test_runs_and_the_command_that_reproduces_each(tmp_path):
     _write_run(tmp_path, "eth", "eth", 100, "central", dict(PUBLISHED), run_config={"shared_evaluation": True})
     runs = validation.load_runs(tmp_path)
     assert [r.name for r in runs] == ["eth", "zara1_causal"]
-    table = validation.runs_table(runs)
+    table = validation.runs_table(runs, [reproduce_command(run) for run in runs])
     assert table.loc["zara1_causal", "command"] == (
         f"riskpred eth-ucy --scene zara1 --epochs 2 --derivative causal --no-augment --kde-samples 20 "
         f"--separate-evaluation --out {(tmp_path / 'zara1_causal').resolve()}")  # no shared_evaluation: older run
@@ -186,7 +187,7 @@ def test_empty_results_folder(tmp_path):
     assert validation.target_counts(empty).empty
     assert validation.target_summary(empty, "full_history").startswith("No (split, metric) cell")
     assert validation.load_runs(tmp_path / "absent") == []
-    assert validation.runs_table([]).empty
+    assert validation.runs_table([], []).empty
     message = validation.status_message([], "results/eth_ucy")
     assert "No result files found" in message and "riskpred eth-ucy --scene" in message
     assert isinstance(validation.plot_epoch_losses([]), Figure)

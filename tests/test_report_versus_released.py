@@ -81,8 +81,8 @@ def test_a_run_against_itself_is_zero_on_every_shared_example():
 
 
 def test_committed_evaluations_are_joined_and_displayed_in_words(tmp_path):
-    from riskpred.report.results import RESULT_FILE, write_results
     from riskpred.report.versus_released import committed_released, versus_display
+    from riskpred.schema.results import RESULT_FILE, write_results
 
     assert committed_released(tmp_path).empty
     study = _table("baseline", 0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import shutil
 
 from riskpred.cli import main
-from riskpred.report.results_index import NOTHING_IN_PROGRESS, render_readme
+from riskpred.experiments.results_index import NOTHING_IN_PROGRESS, render_readme
 from riskpred.runtime import paths
 
 RESULTS = paths.REPO_ROOT / "results"

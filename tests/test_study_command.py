@@ -10,10 +10,11 @@ import pytest
 from riskpred import cli
 from riskpred.commands import study as study_command
 from riskpred.experiments.study_plan import pending_runs, train_arguments
-from riskpred.report.results import RESULT_FILE
-from riskpred.report.study import run_folder, study_status
+from riskpred.report.study import study_status
+from riskpred.runtime.run_lock import exclusive_run, held_elsewhere, lock_path
+from riskpred.schema.results import RESULT_FILE
+from riskpred.schema.runs import run_folder
 from riskpred.training import provenance
-from riskpred.training.run_lock import exclusive_run, held_elsewhere, lock_path
 
 
 def _started(study, scheme, seed, epochs, evaluated=False):

@@ -6,13 +6,13 @@ import torch
 from model_factory import tiny_training
 
 from riskpred.model.config import ModelConfig
+from riskpred.schema.runs import segment_epochs
 from riskpred.training.checkpoints import (
     checkpoint_path,
     latest_checkpoint,
     load_checkpoint,
     partial_file,
     resume_point,
-    segment_epochs,
 )
 from riskpred.training.config import TrainConfig
 from riskpred.training.loop import train

@@ -13,9 +13,9 @@ from nuscenes_fixture import FixtureAgent, FixtureScene, straight, write_nuscene
 from riskpred import cli
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.metric_columns import STANDARD_COLUMNS
-from riskpred.report.results import RESULT_COLUMNS
 from riskpred.report.slices import SLICE_LABEL_COLUMNS
 from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
+from riskpred.schema.results import RESULT_COLUMNS
 from riskpred.training.checkpoints import load_checkpoint
 
 T = 14

@@ -1,6 +1,6 @@
 """``riskpred diagnose-latent``: how concentrated a model's latent prior is,
 per agent type and history-speed class, beside its two "most likely" errors
-and constant velocity's (``riskpred.report.latent``)."""
+and constant velocity's (``riskpred.experiments.latent``)."""
 from __future__ import annotations
 
 import argparse
@@ -10,9 +10,9 @@ from riskpred.commands import add_device_arguments, apply_threads, check_device,
 
 
 def register(subparsers) -> None:
+    from riskpred.experiments.control_spread import ControlSpreadConfig
     from riskpred.experiments.data import SAMPLE_CITY_VERSION
-    from riskpred.report.control_spread import ControlSpreadConfig
-    from riskpred.report.latent import LatentDiagnosticsConfig
+    from riskpred.experiments.latent import LatentDiagnosticsConfig
 
     default = dataclass_defaults(LatentDiagnosticsConfig)
     parser = subparsers.add_parser(
@@ -56,16 +56,21 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from riskpred.experiments.data import dataset_location, experiment_splits, load_scenes
-    from riskpred.report.control_spread import (
+    from riskpred.experiments.control_spread import (
         ControlSpreadConfig,
         control_spread,
         latent_value_spread,
         summarize_control_spread,
         wide_share_column,
     )
-    from riskpred.report.latent import LatentDiagnosticsConfig, latent_batches, latent_diagnostics, summarize_latent
-    from riskpred.report.results import write_csv
+    from riskpred.experiments.data import dataset_location, experiment_splits, load_scenes
+    from riskpred.experiments.latent import (
+        LatentDiagnosticsConfig,
+        latent_batches,
+        latent_diagnostics,
+        summarize_latent,
+    )
+    from riskpred.schema.results import write_csv
     from riskpred.training.checkpoints import load_model
 
     check_device(args.device)

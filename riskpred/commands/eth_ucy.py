@@ -66,8 +66,9 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from riskpred.experiments.config import METRIC_KEYS, EthUcyRunConfig
+    from riskpred.experiments.config import EthUcyRunConfig
     from riskpred.experiments.eth_ucy_run import evaluate_checkpoint, run_eth_ucy
+    from riskpred.schema.eth_ucy import METRIC_KEYS
     from riskpred.training import distributed
 
     check_device(args.device)

@@ -43,8 +43,8 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from riskpred.experiments.config import EthUcyEvalConfig
     from riskpred.experiments.eth_ucy_eval import require_eth_ucy_model, summary, timed_evaluation
-    from riskpred.report.results import write_csv
     from riskpred.runtime.paths import atomic_write_json
+    from riskpred.schema.results import write_csv
     from riskpred.training.checkpoints import load_model
 
     check_device(args.device)

@@ -40,13 +40,16 @@ def register(subparsers) -> None:
 
 
 def recorded_train_arguments(command: str) -> argparse.Namespace:
-    """The parsed arguments of a recorded ``riskpred train ...`` command line."""
-    from riskpred.cli import build_parser
+    """The parsed arguments of a recorded ``riskpred train ...`` command line,
+    read by ``riskpred train``'s own parser."""
+    from riskpred.commands import train
 
     argv = shlex.split(command)
     if argv[:2] != ["riskpred", "train"]:
         raise ValueError(f"expected a recorded 'riskpred train' command line, got {command!r}")
-    return build_parser().parse_args(argv[1:])
+    parser = argparse.ArgumentParser(prog="riskpred")
+    train.register(parser.add_subparsers())
+    return parser.parse_args(argv[1:])
 
 
 def run(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from riskpred.report.results_index import render_readme
+    from riskpred.experiments.results_index import render_readme
 
     target = paths.REPO_ROOT / "results" / "README.md"
     text = render_readme()

@@ -16,8 +16,8 @@ STATUS_COLUMNS = ["scheme", "seed", "state", "running", "train_hours", "timed_ep
 
 def register(subparsers) -> None:
     from riskpred.report.claims import SeedNoise
-    from riskpred.report.study import STUDY_SEEDS
     from riskpred.risk.weights import SCHEMES
+    from riskpred.schema.runs import STUDY_SEEDS
 
     parser = subparsers.add_parser(
         "study", help="the study's status; train and evaluate its remaining runs one after the other",
@@ -64,8 +64,9 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from riskpred.experiments.study_plan import pending_runs, train_arguments
-    from riskpred.report.study import run_evaluated, run_folder, study_progress, study_status
-    from riskpred.training.run_lock import held_elsewhere
+    from riskpred.report.study import study_progress, study_status
+    from riskpred.runtime.run_lock import held_elsewhere
+    from riskpred.schema.runs import run_evaluated, run_folder
 
     check_device(args.device)
     if args.max_runs is not None and args.max_runs < 1:

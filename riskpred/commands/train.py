@@ -15,7 +15,7 @@ from pathlib import Path
 
 from riskpred.commands import add_tensorboard_argument, check_device, check_tensorboard, dataclass_defaults
 from riskpred.runtime.numerics import pin_portable_numerics
-from riskpred.training.run_lock import exclusive_run
+from riskpred.runtime.run_lock import exclusive_run
 
 
 def register(subparsers) -> None:

@@ -21,9 +21,9 @@ import pandas as pd
 from riskpred.experiments.config import ExperimentConfig
 from riskpred.experiments.data import load_scenes, run_data
 from riskpred.experiments.study import evaluate
-from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import EXAMPLE_KEYS
 from riskpred.risk import load_heatmaps
+from riskpred.schema.results import RESULT_FILE, read_results
 from riskpred.training.checkpoints import load_model
 
 AUDITED_COLUMNS = ("ade_ml", "fde_ml", "fde_cv")  # m; deterministic given the checkpoint

@@ -2,7 +2,7 @@
 protocols: the paper's study (``ExperimentConfig``), an ETH/UCY run
 (``EthUcyRunConfig``) and an ETH/UCY evaluation (``EthUcyEvalConfig``).
 Times in seconds, horizons in steps unless named ``_s``. Validated on
-construction; nothing here trains or reads data, so reports may import it.
+construction; nothing here trains or reads data.
 """
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from riskpred.data.config import DERIVATIVE_MODES, DataConfig, eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS
 from riskpred.model.config import ModelConfig
 from riskpred.risk.weights import SCHEMES
+from riskpred.schema.eth_ucy import PUBLISHED_EPOCHS
 from riskpred.training.config import TrainConfig
 
 MOST_LIKELY_MODES = ("most_likely_z", "full_dist_mode")
@@ -71,9 +72,6 @@ class ExperimentConfig:
 
 
 # ------------------------------------------------------------ ETH/UCY
-HISTORY_RULES = {"full_history": 7, "original_rule": 1}  # name -> min_history (steps before the current one)
-PRIMARY_RULE = "full_history"
-METRIC_KEYS = ("ml_ade", "ml_fde", "best_of_20_ade", "best_of_20_fde", "kde_nll")
 
 
 @dataclass
@@ -81,7 +79,7 @@ class EthUcyRunConfig:
     """One ETH/UCY training-and-evaluation run (steps at 0.4 s)."""
 
     scene: str
-    epochs: int = 100
+    epochs: int = PUBLISHED_EPOCHS
     batch_size: int = 256
     learning_rate: float = 0.001
     seed: int = 0

@@ -36,8 +36,8 @@ from riskpred.experiments.config import EthUcyEvalConfig
 from riskpred.experiments.sampling import next_seed, seeded_draws
 from riskpred.metrics import ade_best_of_n, ade_most_likely, fde_best_of_n, fde_most_likely, kde_nll, valid_steps
 from riskpred.model.trajectron import Trajectron
-from riskpred.report.results import column_means
 from riskpred.runtime import paths
+from riskpred.schema.results import column_means
 from riskpred.training.checkpoints import load_model
 
 KEY_COLUMNS = ("scene", "t", "node")  # with "file" where a split has several: one agent at one time

@@ -36,13 +36,15 @@ import torch
 from riskpred.data.config import DataConfig
 from riskpred.data.eth_ucy import load_eth_ucy
 from riskpred.data.examples import ExampleBuilder
-from riskpred.experiments.config import HISTORY_RULES, METRIC_KEYS, PRIMARY_RULE, EthUcyEvalConfig, EthUcyRunConfig
+from riskpred.experiments.config import EthUcyEvalConfig, EthUcyRunConfig
 from riskpred.experiments.eth_ucy_eval import evaluate_eth_ucy, published_eth_ucy_table, require_eth_ucy_model
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
-from riskpred.report.results import column_means
+from riskpred.report.validation import EthUcyRun
 from riskpred.runtime import paths
 from riskpred.runtime.paths import atomic_write_json
+from riskpred.schema.eth_ucy import HISTORY_RULES, METRIC_KEYS, PRIMARY_RULE
+from riskpred.schema.results import column_means
 from riskpred.training import distributed
 from riskpred.training.checkpoints import load_model
 from riskpred.training.loop import TrainResult, train
@@ -182,7 +184,7 @@ def evaluate_checkpoint(cfg: EthUcyRunConfig, checkpoint_dir: Path | str, out_di
 
 def _evaluate_and_write(model: Trajectron, cfg: EthUcyRunConfig, out_dir: Path, root, progress: bool,
                         training: dict, commit: dict) -> dict:
-    from riskpred.report.results import write_csv
+    from riskpred.schema.results import write_csv
 
     evaluations = evaluate_split(model, cfg, root, progress)
     metrics: dict = {"scene": cfg.scene, "derivative": cfg.derivative, **training,
@@ -203,3 +205,28 @@ def _evaluate_and_write(model: Trajectron, cfg: EthUcyRunConfig, out_dir: Path, 
                                          "checkpoint": training.get("checkpoint"),
                                          "history_rules": HISTORY_RULES, **commit})
     return metrics
+
+
+# run-config field -> the `riskpred eth-ucy` option that sets it (the others have no option or no effect on results)
+_OPTIONS = {"seed": "--seed", "batch_size": "--batch-size", "learning_rate": "--learning-rate",
+            "best_of": "--best-of", "kde_samples": "--kde-samples"}
+
+
+def reproduce_command(run: EthUcyRun) -> str:
+    """The ``riskpred eth-ucy`` command line that retrains and re-evaluates
+    ``run`` into its folder (options left at their defaults are omitted)."""
+    settings = run.config["run"]
+    defaults = {f.name: f.default for f in dataclasses.fields(EthUcyRunConfig) if f.default is not dataclasses.MISSING}
+    parts = ["riskpred eth-ucy", f"--scene {run.scene}", f"--epochs {run.epochs}"]
+    if run.derivative != defaults["derivative"]:
+        parts.append(f"--derivative {run.derivative}")
+    if settings.get("augment", defaults["augment"]) is False:
+        parts.append("--no-augment")
+    for field_name, option in _OPTIONS.items():
+        value = settings.get(field_name, defaults[field_name])
+        if value != defaults[field_name]:
+            parts.append(f"{option} {value}")
+    if not settings.get("shared_evaluation", False):  # a config without the field predates the shared pass
+        parts.append("--separate-evaluation")
+    parts.append(f"--out {paths.portable(run.directory)}")
+    return " ".join(parts)

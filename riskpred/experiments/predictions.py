@@ -26,8 +26,8 @@ from riskpred.experiments.data import load_scenes, run_data
 from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.figures import PredictedExample
-from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import SliceConfig, location_category
+from riskpred.schema.results import RESULT_FILE, read_results
 from riskpred.training.checkpoints import load_model
 
 # case -> (node type, moving: path length at least the stationary threshold); each case is drawn at the

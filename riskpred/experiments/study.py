@@ -32,12 +32,12 @@ from riskpred.experiments.near_miss import (
 from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
-from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
 from riskpred.report.slices import slice_labels
 from riskpred.risk import RiskHeatmap, weight_batch
 from riskpred.runtime import paths
 from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.runtime.paths import atomic_write_json
+from riskpred.schema.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
 from riskpred.training import distributed
 from riskpred.training.checkpoints import epoch_folder, load_model
 from riskpred.training.config import TrainConfig
@@ -118,7 +118,7 @@ def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHe
 def evaluate(model: Trajectron, scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap],
              cfg: ExperimentConfig, data_config: DataConfig | None = None, progress: bool = True,
              batch_stride: int = 1) -> pd.DataFrame:
-    """The per-example result table (``riskpred.results``): most-likely (mode
+    """The per-example result table (``schema.results``): most-likely (mode
     of the most likely latent, then of its GMM: the nuScenes "most likely")
     ADE/FDE, best-of-N and KDE NLL at each horizon, with the metadata, the
     field's standard measures and the paper's slice labels at its thresholds

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from riskpred.report.study import run_folder
+from riskpred.schema.runs import run_folder
 
 
 def pending_runs(status: pd.DataFrame) -> list[tuple[str, int]]:

@@ -4,7 +4,7 @@ beat extrapolating the current velocity has not learnt the motion, and the
 differences between weight schemes are then differences between poor models.
 
 The comparison is paired by example: the same (node type, scene, timestep,
-agent) rows of a result table (``riskpred.report.results``) hold the model's
+agent) rows of a result table (``riskpred.schema.results``) hold the model's
 most-likely FDE (``fde_ml``) and the constant-velocity FDE from the same
 current state (``fde_cv``), so the per-example difference
 ``fde_ml - fde_cv`` (m) carries no between-example noise. Its mean and a

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import EXAMPLE_KEYS
-from riskpred.report.study import run_folder, train_log
 from riskpred.risk.weights import WeightScheme
+from riskpred.schema.results import RESULT_FILE, read_results
+from riskpred.schema.runs import run_folder, train_log
 
 # scheme pairs whose pedestrian examples carry the same weights
 SAME_PEDESTRIAN_WEIGHTS = ((WeightScheme.BASELINE.value, WeightScheme.NON_STATIONARY.value),

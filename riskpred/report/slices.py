@@ -1,4 +1,4 @@
-"""Slices of the per-example result table (``riskpred.results``) and paired comparisons.
+"""Slices of the per-example result table (``schema.results``) and paired comparisons.
 
 Vehicle speed slices: ``all``; ``stat`` = path length (first history to last
 future step) < 1 m; ``no-stat`` = the rest; ``>14m/s`` = maximum history speed
@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
-from riskpred.report.results import RESULT_COLUMNS
 from riskpred.risk.weights import SCHEMES
+from riskpred.schema.results import RESULT_COLUMNS
 
 EXAMPLE_KEYS = ("node_type", "scene", "t", "agent", "horizon_s")
 METADATA_COLUMNS = ("map_name", "x", "y", "path_length", "max_hist_speed", "location_weight")

@@ -9,31 +9,17 @@ cost, and reads its tables from the study only once every run is evaluated.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_velocity
-from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.risk.heatmap import load_heatmaps
 from riskpred.risk.weights import SCHEMES
-from riskpred.training.checkpoints import load_model, segment_epochs
-from riskpred.training.config import TrainConfig
-from riskpred.training.run_lock import held_elsewhere
-
-STUDY_SEEDS = (0, 1, 2)
-
-
-def run_folder(study_dir: str | Path, scheme: str, seed: int) -> Path:
-    """The folder of one run of the study (``+`` in a scheme name is ``_plus_``)."""
-    return Path(study_dir) / scheme.replace("+", "_plus_") / f"seed{seed}"
-
-
-def run_evaluated(folder: str | Path) -> bool:
-    """Whether the run in ``folder`` is evaluated: its ``metrics.json`` and result table exist."""
-    return (Path(folder) / "metrics.json").is_file() and (Path(folder) / RESULT_FILE).is_file()
+from riskpred.runtime.run_lock import held_elsewhere
+from riskpred.schema.results import RESULT_FILE, read_results
+from riskpred.schema.runs import STUDY_SEEDS, read_run_json, run_evaluated, run_folder, segment_epochs, train_log
 
 
 def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
@@ -41,7 +27,7 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     """One row per planned run (scheme, seed): ``epochs`` trained of
     ``planned`` (the run's resolved config; NaN before it started),
     ``evaluated`` (its ``metrics.json`` and result table exist), ``running``
-    (a ``riskpred train`` holds its folder now, ``training.run_lock``),
+    (a ``riskpred train`` holds its folder now, ``runtime.run_lock``),
     ``train_hours`` the wall-clock hours of its epochs where they were
     recorded, over ``timed_epochs`` of them (segments recorded before the
     seconds were lack them; an epoch split between invocations in the shares
@@ -55,12 +41,12 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
             folder = run_folder(study_dir, scheme, seed)
             config_path = folder / "checkpoints" / "config.json"
             log = train_log(folder)
-            planned = _read(config_path)["train"]["epochs"] if config_path.is_file() else np.nan
+            planned = read_run_json(config_path)["train"]["epochs"] if config_path.is_file() else np.nan
             segments = log.get("segments", [])
             timed = [s for s in segments if "train_seconds" in s]
             epochs = len(log.get("epoch_losses", []))
             evaluated = run_evaluated(folder)
-            evaluation = _read(folder / "metrics.json").get("evaluation", {}) if evaluated else {}
+            evaluation = read_run_json(folder / "metrics.json").get("evaluation", {}) if evaluated else {}
             last = segments[-1] if segments else {}
             rows.append({"scheme": scheme, "seed": seed, "epochs": epochs, "planned": planned,
                          "evaluated": evaluated, "running": held_elsewhere(folder),
@@ -89,19 +75,6 @@ def study_losses(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
                 rows.extend({"scheme": scheme, "seed": seed, "epoch": epoch, "node_type": node_type,
                              "loss": float(loss)} for node_type, loss in losses.items())
     return pd.DataFrame(rows, columns=["scheme", "seed", "epoch", "node_type", "loss"])
-
-
-def train_log(folder: Path) -> dict:
-    """A run's ``checkpoints/train_log.json`` (no epochs, no segments before it started)."""
-    path = folder / "checkpoints" / "train_log.json"
-    return _read(path) if path.is_file() else {"epoch_losses": [], "segments": []}
-
-
-def _read(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: not valid JSON ({err}); expected what `riskpred train` writes") from None
 
 
 def _state(epochs: int, planned: float, evaluated: bool, last_segment: dict) -> str:
@@ -134,7 +107,10 @@ def study_progress(status: pd.DataFrame, study_dir: str) -> str:
     pace (robust to runs trained on slower code or machines; the epochs still
     to train counted whole, a partly trained one included)."""
     done = int(status["evaluated"].sum())
-    trained, planned = int(status["epochs"].sum()), len(status) * _planned_epochs(status)
+    per_run = _planned_epochs(status)
+    if per_run is None:
+        return f"The study in `{study_dir}`: none of its {len(status)} runs has started."
+    trained, planned = int(status["epochs"].sum()), len(status) * per_run
     text = (f"The study in `{study_dir}`: {done} of {len(status)} runs evaluated, {trained} of {planned} "
             "epochs trained.")
     hours = status["train_hours"].sum(min_count=1)
@@ -177,7 +153,7 @@ def study_versus_constant_velocity(study_dir: str | Path, status: pd.DataFrame,
 
 
 def evaluated_results(study_dir: str | Path, status: pd.DataFrame) -> pd.DataFrame:
-    """The per-example result tables (``report.results``) of every evaluated
+    """The per-example result tables (``schema.results``) of every evaluated
     run of the study, concatenated (an empty frame while none is): what the
     study says so far, before every run is in."""
     evaluated = status[status["evaluated"]]
@@ -199,13 +175,6 @@ def study_epoch_records(study_dir: str | Path, status: pd.DataFrame) -> pd.DataF
               (run_folder(study_dir, row.scheme, row.seed) for row in status[status["evaluated"]].itertuples())
               if (folder / EPOCH_RECORD).is_file()]
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
-
-
-def evaluated_models(study_dir: str | Path, status: pd.DataFrame) -> dict:
-    """The final checkpoint of every evaluated run of the study, as
-    ``{(scheme, seed): Trajectron}`` on the CPU (empty while none is)."""
-    return {(row.scheme, row.seed): load_model(run_folder(study_dir, row.scheme, row.seed), 0, device="cpu")[0]
-            for row in status[status["evaluated"]].itertuples()}
 
 
 def study_heatmaps(study_dir: str | Path, status: pd.DataFrame) -> dict:
@@ -233,9 +202,9 @@ def _same_heatmaps(a: dict, b: dict) -> bool:
         for name in a)
 
 
-def _planned_epochs(status: pd.DataFrame) -> int:
-    """The study's epochs per run: those of its started runs (they agree), else the default schedule."""
+def _planned_epochs(status: pd.DataFrame) -> int | None:
+    """The study's epochs per run: those of its started runs (they agree); None before any run started."""
     planned = status["planned"].dropna().unique()
     if len(planned) > 1:
         raise ValueError(f"the study's runs plan different epochs: {sorted(planned)}; expected one schedule")
-    return int(planned[0]) if len(planned) else TrainConfig().epochs
+    return int(planned[0]) if len(planned) else None

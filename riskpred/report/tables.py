@@ -66,7 +66,7 @@ class PaperTable:
 
 def build_table(results: pd.DataFrame, spec: TableSpec, config: SliceConfig | None = None,
                 bootstrap: BootstrapConfig | None = None) -> PaperTable:
-    """One of Tables I-IV from a result table (``riskpred.results`` columns)."""
+    """One of Tables I-IV from a result table (``schema.results`` columns)."""
     config = config or SliceConfig()
     bootstrap = bootstrap or BootstrapConfig()
     subset = results[results["node_type"] == spec.node_type]

@@ -10,7 +10,6 @@ KDE NLL in nats.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -23,13 +22,11 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from riskpred.data.eth_ucy import SPLITS
-from riskpred.experiments.config import HISTORY_RULES, METRIC_KEYS, EthUcyRunConfig
 from riskpred.report.figure_style import MIN_FONT_PT, page_figure
-from riskpred.runtime import paths
+from riskpred.schema.eth_ucy import HISTORY_RULES, METRIC_KEYS, PUBLISHED_EPOCHS
 
 METRIC_LABELS = {"ml_ade": "ML ADE", "ml_fde": "ML FDE", "best_of_20_ade": "best-of-20 ADE",
                  "best_of_20_fde": "best-of-20 FDE", "kde_nll": "KDE NLL"}  # the published table's names
-PUBLISHED_EPOCHS = EthUcyRunConfig.__dataclass_fields__["epochs"].default  # the published protocol's schedule
 
 ERROR_TOLERANCE = 0.05  # the validation target: ADE/FDE within 5 % of the reference, or better
 NLL_TOLERANCE = 0.15  # and KDE NLL within 0.15 nats of it, or better
@@ -63,11 +60,6 @@ LONG_COLUMNS = ("run", "scene", "epochs", "derivative", "rule", "metric", "ours"
 ROW_INDEX = ["scene", "run", "derivative", "epochs"]
 MET, MISSED, NO_REFERENCE = "✓", "✗", "n/a"
 _REQUIRED_METRICS = ("scene", "epochs", "derivative", "epoch_losses", "rules")
-# run-config field -> the `riskpred eth-ucy` option that sets it (the others have no option or no effect on results)
-_OPTIONS = {"seed": "--seed", "batch_size": "--batch-size", "learning_rate": "--learning-rate",
-            "best_of": "--best-of", "kde_samples": "--kde-samples"}
-
-
 @dataclass(frozen=True)
 class EthUcyRun:
     """One ``riskpred eth-ucy`` output folder: its ``metrics.json`` and ``config.json``."""
@@ -129,37 +121,18 @@ def _split_rank(scene: str) -> int:
     return SPLITS.index(scene) if scene in SPLITS else len(SPLITS)
 
 
-def reproduce_command(run: EthUcyRun) -> str:
-    """The ``riskpred eth-ucy`` command line that retrains and re-evaluates
-    ``run`` into its folder (options left at their defaults are omitted)."""
-    settings = run.config["run"]
-    defaults = {f.name: f.default for f in dataclasses.fields(EthUcyRunConfig) if f.default is not dataclasses.MISSING}
-    parts = ["riskpred eth-ucy", f"--scene {run.scene}", f"--epochs {run.epochs}"]
-    if run.derivative != defaults["derivative"]:
-        parts.append(f"--derivative {run.derivative}")
-    if settings.get("augment", defaults["augment"]) is False:
-        parts.append("--no-augment")
-    for field_name, option in _OPTIONS.items():
-        value = settings.get(field_name, defaults[field_name])
-        if value != defaults[field_name]:
-            parts.append(f"{option} {value}")
-    if not settings.get("shared_evaluation", False):  # a config without the field predates the shared pass
-        parts.append("--separate-evaluation")
-    parts.append(f"--out {paths.portable(run.directory)}")
-    return " ".join(parts)
-
-
-def runs_table(runs: Sequence[EthUcyRun]) -> pd.DataFrame:
+def runs_table(runs: Sequence[EthUcyRun], commands: Sequence[str]) -> pd.DataFrame:
     """One row per run: split, epochs, derivative, test agents under each
     history rule, commit (``(dirty)`` when the tree had uncommitted changes)
-    and the command that reproduces it."""
+    and ``commands``, one per run: what reproduces it
+    (``experiments.eth_ucy_run.reproduce_command``)."""
     columns = ["run", "scene", "epochs", "derivative", *(f"agents {r}" for r in HISTORY_RULES), "commit", "command"]
     rows = []
-    for run in runs:
+    for run, command in zip(runs, commands, strict=True):
         commit = (run.metrics.get("commit") or "unknown")[:10] + (" (dirty)" if run.metrics.get("dirty") else "")
         rows.append({"run": run.name, "scene": run.scene, "epochs": run.epochs, "derivative": run.derivative,
                      **{f"agents {r}": int(run.metrics["rules"][r]["agents"]) for r in HISTORY_RULES},
-                     "commit": commit, "command": reproduce_command(run)})
+                     "commit": commit, "command": command})
     return pd.DataFrame(rows, columns=columns).set_index("run")
 
 

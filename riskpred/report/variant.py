@@ -21,16 +21,12 @@ import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_bootstrap
 from riskpred.report.markdown import frame_markdown
-from riskpred.report.results import RESULT_FILE, read_results
 from riskpred.report.slices import paired_difference, per_example
-from riskpred.report.study import STUDY_SEEDS, evaluated_results, run_evaluated, run_folder, study_status
+from riskpred.report.study import evaluated_results, study_status
 from riskpred.risk.weights import SCHEMES
-from riskpred.training.checkpoints import config_differences
+from riskpred.schema.results import RESULT_FILE, read_results
+from riskpred.schema.runs import STUDY_SEEDS, config_differences, run_evaluated, run_folder
 
-# the variants committed beside the study (results/city_study): (folder relative to the repository
-# root, scheme, seed, the one setting it changes as ``variant_change`` words it)
-COMMITTED_VARIANTS = tuple(("results/city_weights_normalised", "location_risk", seed,
-                             "model.loss_normalisation: 'batch' -> 'weights'") for seed in (0, 1, 2))
 # (node type, result column) compared: the measures of Tables I-IV, and the pedestrians' KDE NLL
 VARIANT_MEASURES = (("VEHICLE", "fde_ml"), ("VEHICLE", "kde_nll"), ("PEDESTRIAN", "fde_ml"),
                     ("PEDESTRIAN", "kde_nll"))

@@ -23,8 +23,8 @@ import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_bootstrap
 from riskpred.report.readable import words
-from riskpred.report.results import RESULT_COLUMNS, RESULT_FILE, read_results
 from riskpred.report.slices import STANDING_SPEED_MPS, paired_difference, per_example
+from riskpred.schema.results import RESULT_COLUMNS, RESULT_FILE, read_results
 
 VERSUS_COLUMNS = ("scheme", "node_type", "history", "metric", "examples", "study_seeds", "released", "study",
                   "difference", "low", "high", "verdict")

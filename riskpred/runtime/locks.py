@@ -1,7 +1,7 @@
 """An exclusive file lock for work on one output folder. Builds wait: of two
 processes asked for the same folder at once, the second waits, then finds the
 first's build and reuses it. Work that must not run twice at all (a training
-run, ``training.run_lock``) asks not to wait and is refused instead."""
+run, ``runtime.run_lock``) asks not to wait and is refused instead."""
 from __future__ import annotations
 
 import fcntl

@@ -28,7 +28,7 @@ epoch: ``epoch`` is the last finished one, and ``within`` says how far the
 next has come (``loop.EpochProgress``: batches, loss sums and counts). Its
 last segment is the interrupted invocation's, ending within that epoch
 (``stop_batch``: after how many of its batches); the invocation that resumes
-it begins there (``start_batch``). ``segment_epochs`` counts a segment's
+it begins there (``start_batch``). ``schema.runs.segment_epochs`` counts a segment's
 epochs with those fractions.
 """
 from __future__ import annotations
@@ -46,6 +46,7 @@ from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.runtime import paths
 from riskpred.runtime.notices import describe, warn
+from riskpred.schema.runs import config_differences
 from riskpred.training.config import TrainConfig
 
 
@@ -153,40 +154,6 @@ def _unrecorded(epoch: int) -> list[dict]:
 def checkpoint_segments(state: dict) -> list[dict]:
     """The training segments of a loaded checkpoint (see the module docstring)."""
     return [dict(seg) for seg in state["segments"]] if "segments" in state else _unrecorded(state["epoch"])
-
-
-def segment_epochs(segment: dict) -> float:
-    """The epochs a training segment trained, counting an epoch it began or
-    ended within (``start_batch``, ``stop_batch``) as the share of the epoch's
-    ``epoch_batches`` it trained; where that count is not recorded, the
-    resuming segment counts the epoch and the interrupted one does not."""
-    epochs = segment["last_epoch"] - segment["first_epoch"] + 1.0
-    total = segment.get("epoch_batches")
-    if total and "start_batch" in segment:
-        epochs -= segment["start_batch"] / total
-    if "stop_batch" in segment:
-        epochs -= 1.0 - (segment["stop_batch"] / total if total else 0.0)
-    return epochs
-
-
-_ABSENT = object()  # a field one of the two dicts lacks
-
-
-def _shown(value) -> str:
-    return "(absent)" if value is _ABSENT else repr(value)
-
-
-def config_differences(saved: dict, requested: dict, prefix: str = "") -> list[str]:
-    """``field: saved -> requested`` for every leaf that differs (nested dicts as ``a.b``): why a run
-    cannot resume, and what a variant of a run changed (``report.variant``)."""
-    lines = []
-    for key in sorted(set(saved) | set(requested), key=str):
-        old, new = saved.get(key, _ABSENT), requested.get(key, _ABSENT)
-        if isinstance(old, dict) and isinstance(new, dict):
-            lines += config_differences(old, new, f"{prefix}{key}.")
-        elif old != new:
-            lines.append(f"{prefix}{key}: {_shown(old)} -> {_shown(new)}")
-    return lines
 
 
 def check_resumable(path: Path, state: dict, config: dict, data: dict | None) -> None:

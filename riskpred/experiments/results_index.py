@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from riskpred.experiments.eth_ucy_run import reproduce_command
 from riskpred.report.markdown import markdown_table
-from riskpred.report.validation import load_runs, reproduce_command
+from riskpred.report.validation import load_runs
 from riskpred.runtime import paths
 
 NOTHING_IN_PROGRESS = "No run is in progress now"

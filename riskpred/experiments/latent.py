@@ -11,7 +11,8 @@ training example whose per-step log-likelihood reaches the clip
 latent is shaped by the KL and mutual-information terms alone.
 
 :func:`latent_diagnostics` gives one row per example; :func:`summarize_latent`
-the means per agent type and history-speed class. Errors in metres, entropy
+the means per agent type and history-speed class; :func:`evaluated_models` the
+study's final models to diagnose. Errors in metres, entropy
 in nats.
 """
 from __future__ import annotations
@@ -20,6 +21,7 @@ import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -35,6 +37,8 @@ from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.latent import entropy
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.slices import STANDING_SPEED_MPS
+from riskpred.schema.runs import run_folder
+from riskpred.training.checkpoints import load_model
 
 DIAGNOSTIC_COLUMNS = ("node_type", "max_hist_speed", "standing", "prior_entropy", "prior_max",
                       "log_likelihood", "saturated", "fde_most_likely_z", "fde_full_dist_mode", "fde_cv")
@@ -156,3 +160,10 @@ def compare_latent(models: Mapping[str, Trajectron], batches: Sequence[Batch],
     parts = {name: summarize_latent(latent_diagnostics(model, batches, config), model.cfg.K ** model.cfg.N)
              for name, model in models.items()}
     return pd.concat(parts, names=["model"])
+
+
+def evaluated_models(study_dir: str | Path, status: pd.DataFrame) -> dict:
+    """The final checkpoint of every evaluated run of the study, as
+    ``{(scheme, seed): Trajectron}`` on the CPU (empty while none is)."""
+    return {(row.scheme, row.seed): load_model(run_folder(study_dir, row.scheme, row.seed), 0, device="cpu")[0]
+            for row in status[status["evaluated"]].itertuples()}
