@@ -9,7 +9,7 @@ import nbformat
 import pytest
 
 from riskpred.book import runner as book
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 
 
 def _notebook(path: Path, body: str) -> None:
@@ -82,9 +82,9 @@ def test_the_study_profiles_train_every_scheme_on_every_seed():
         profile = book.load_profile(name)
         runs = [run.fixed for run in book.book_plan(profile) if run.source == "03_experiment.ipynb"]
         assert sorted((r["scheme"], r["seed"]) for r in runs) == sorted(
-            (scheme, seed) for scheme in SCHEMES for seed in profile.baseline_seeds), name
+            (scheme, seed) for scheme in PAPER_SCHEMES for seed in profile.baseline_seeds), name
     ci = [run.fixed for run in book.book_plan(book.load_profile("ci")) if run.source == "03_experiment.ipynb"]
-    assert len(ci) == len(book.load_profile("ci").baseline_seeds) + len(SCHEMES) - 1  # CI: the others once
+    assert len(ci) == len(book.load_profile("ci").baseline_seeds) + len(PAPER_SCHEMES) - 1  # CI: the others once
 
 
 def test_scheme_seeds_must_be_first_or_all(tmp_path):

@@ -18,7 +18,7 @@ from riskpred.report.study import (
     study_versus_constant_velocity,
 )
 from riskpred.risk import Grid, RiskHeatmap, normalize_counts, save_heatmaps
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 from riskpred.runtime import paths
 from riskpred.runtime.run_lock import exclusive_run
 from riskpred.schema.results import RESULT_FILE
@@ -123,8 +123,8 @@ def test_training_curves_have_one_line_per_started_run(tmp_path):
 
 
 # the committed study, and the folders of the variants committed beside it (report.variant)
-COMMITTED_STUDIES = [("results/city_study", SCHEMES, STUDY_SEEDS),
-                     *((folder, SCHEMES, STUDY_SEEDS) for folder in sorted({v[0] for v in COMMITTED_VARIANTS})
+COMMITTED_STUDIES = [("results/city_study", PAPER_SCHEMES, STUDY_SEEDS),
+                     *((folder, PAPER_SCHEMES, STUDY_SEEDS) for folder in sorted({v[0] for v in COMMITTED_VARIANTS})
                        if paths.resolve(folder).is_dir())]
 
 

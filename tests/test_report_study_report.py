@@ -10,7 +10,7 @@ from study_factory import run as _run
 from riskpred import cli
 from riskpred.report.bootstrap import BootstrapConfig
 from riskpred.report.study_report import study_report
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 from riskpred.schema.runs import STUDY_SEEDS
 
 
@@ -62,7 +62,7 @@ def test_a_study_with_nothing_evaluated_says_so(tmp_path):
 
 
 def test_a_complete_study_is_not_headed_so_far(tmp_path):
-    for scheme in SCHEMES:
+    for scheme in PAPER_SCHEMES:
         for seed in STUDY_SEEDS:
             _run(tmp_path, scheme, seed, 12, _examples(seed, GAIN if "location" in scheme else 0.0))
     page = study_report(tmp_path, "complete", bootstrap=BootstrapConfig(n_resamples=50))

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from riskpred.data.batch import Batch
-from riskpred.risk import Grid, RiskHeatmap, WeightScheme, example_weights, location_weights, weight_batch
+from riskpred.risk import Grid, RiskHeatmap, example_weights, location_weights, weight_batch
 
 
 def two_maps():
@@ -42,8 +42,8 @@ def test_shuffled_map_order_gives_same_weights():
 def test_non_stationary_zeroes_stationary_vehicles_only():
     stationary = np.array([True, False, True])
     pos = np.zeros((3, 2))
-    veh = example_weights(WeightScheme.NON_STATIONARY, "VEHICLE", None, pos, stationary, None)
-    ped = example_weights(WeightScheme.NON_STATIONARY, "PEDESTRIAN", None, pos, stationary, None)
+    veh = example_weights("non_stationary", "VEHICLE", None, pos, stationary, None)
+    ped = example_weights("non_stationary", "PEDESTRIAN", None, pos, stationary, None)
     mixed = example_weights("non_stationary", ["VEHICLE", "PEDESTRIAN", "PEDESTRIAN"], None, pos, stationary, None)
     np.testing.assert_array_equal(veh, [0.0, 1.0, 0.0])
     np.testing.assert_array_equal(ped, [1.0, 1.0, 1.0])

@@ -27,7 +27,7 @@ from typing import Any
 import yaml
 
 from riskpred.book.layout import lay_out
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 from riskpred.runtime.paths import REPO_ROOT, atomic_write_json
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
@@ -99,7 +99,7 @@ def book_plan(profile: Profile) -> tuple[NotebookRun, ...]:
     for seed in profile.baseline_seeds:
         runs.append(NotebookRun("03_experiment.ipynb", f"03_experiment_baseline_seed{seed}.ipynb",
                                 {"scheme": "baseline", "seed": seed}, after=(analysis,)))
-    for scheme in SCHEMES[1:]:
+    for scheme in PAPER_SCHEMES[1:]:
         stem = f"03_experiment_{scheme.replace('+', '_plus_')}"
         if profile.scheme_seeds == "all":
             runs += [NotebookRun("03_experiment.ipynb", f"{stem}_seed{seed}.ipynb", {"scheme": scheme, "seed": seed},

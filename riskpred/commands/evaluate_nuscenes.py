@@ -14,7 +14,7 @@ from riskpred.runtime.numerics import pin_portable_numerics
 def register(subparsers) -> None:
     from riskpred.experiments.config import MOST_LIKELY_MODES, ExperimentConfig
     from riskpred.experiments.data import SAMPLE_CITY_VERSION
-    from riskpred.risk.weights import SCHEMES
+    from riskpred.training.import_weights import RELEASED_NUSCENES
 
     default = dataclass_defaults(ExperimentConfig)
     parser = subparsers.add_parser(
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
                     "checkpoint), DIR/config.json and DIR/heatmaps.npz of the train split (the location slices).")
     parser.add_argument("--model", required=True, metavar="DIR", help="checkpoint folder (riskpred train / "
                                                                       "import-weights)")
-    parser.add_argument("--scheme", default=default["scheme"], choices=SCHEMES,
+    parser.add_argument("--scheme", default=default["scheme"], choices=tuple(RELEASED_NUSCENES),
                         help="the scheme the model was trained with: the name its rows carry")
     parser.add_argument("--dataroot", default=None, help="nuScenes-format dataroot (default: the sample city)")
     parser.add_argument("--version", default=SAMPLE_CITY_VERSION, help="version folder, e.g. v1.0-mini")

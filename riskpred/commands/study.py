@@ -16,7 +16,7 @@ STATUS_COLUMNS = ["scheme", "seed", "state", "running", "train_hours", "timed_ep
 
 def register(subparsers) -> None:
     from riskpred.report.claims import SeedNoise
-    from riskpred.risk.weights import SCHEMES
+    from riskpred.risk.schemes import PAPER_SCHEMES
     from riskpred.schema.runs import STUDY_SEEDS
 
     parser = subparsers.add_parser(
@@ -49,8 +49,8 @@ def register(subparsers) -> None:
                              "a csv of riskpred paper-tables or the paper's markdown text (default: the "
                              "committed riskpred/report/paper_tables.csv)")
     parser.add_argument("--max-runs", type=int, default=None, help="train at most this many runs, then stop")
-    parser.add_argument("--schemes", nargs="+", choices=SCHEMES, default=None, metavar="SCHEME",
-                        help=f"train only these schemes' runs (default: all; {', '.join(SCHEMES)})")
+    parser.add_argument("--schemes", nargs="+", choices=PAPER_SCHEMES, default=None, metavar="SCHEME",
+                        help=f"train only these schemes' runs (default: all; {', '.join(PAPER_SCHEMES)})")
     parser.add_argument("--seeds", nargs="+", type=int, choices=STUDY_SEEDS, default=None, metavar="SEED",
                         help="train only these seeds' runs (default: all): two processes on a two-core "
                              "machine may also split the study this way (without it, the second skips the run "

@@ -22,7 +22,7 @@ def register(subparsers) -> None:
     from riskpred.experiments.config import MOST_LIKELY_MODES, ExperimentConfig
     from riskpred.experiments.data import SAMPLE_CITY_VERSION
     from riskpred.model.config import LOSS_NORMALISATIONS, ModelConfig
-    from riskpred.risk.weights import SCHEMES
+    from riskpred.risk.schemes import scheme_names
 
     default = dataclass_defaults(ExperimentConfig)
     parser = subparsers.add_parser(
@@ -35,7 +35,7 @@ def register(subparsers) -> None:
                     "rank 0 evaluates.")
     parser.add_argument("--dataroot", default=None, help="nuScenes-format dataroot (default: the sample city)")
     parser.add_argument("--version", default=SAMPLE_CITY_VERSION, help="version folder, e.g. v1.0-mini")
-    parser.add_argument("--scheme", default=default["scheme"], choices=SCHEMES)
+    parser.add_argument("--scheme", default=default["scheme"], choices=scheme_names())
     parser.add_argument("--epochs", type=int, default=default["epochs"])
     parser.add_argument("--seed", type=int, default=default["seed"])
     parser.add_argument("--batch-size", type=int, default=default["batch_size"])

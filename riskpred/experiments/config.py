@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from riskpred.data.config import DERIVATIVE_MODES, DataConfig, eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS
 from riskpred.model.config import ModelConfig
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import scheme_names
 from riskpred.schema.eth_ucy import PUBLISHED_EPOCHS
 from riskpred.training.config import TrainConfig
 
@@ -23,7 +23,7 @@ MOST_LIKELY_MODES = ("most_likely_z", "full_dist_mode")
 class ExperimentConfig:
     """What one training-and-evaluation run of a weight scheme needs."""
 
-    scheme: str = "baseline"  # one of SCHEMES
+    scheme: str = "baseline"  # a registered scheme (risk.schemes)
     seed: int = 0
     epochs: int = 12
     batch_size: int = 256
@@ -47,8 +47,8 @@ class ExperimentConfig:
     model: ModelConfig = field(default_factory=ModelConfig.int_ee_me)
 
     def __post_init__(self) -> None:
-        if self.scheme not in SCHEMES:
-            raise ValueError(f"ExperimentConfig.scheme: expected one of {SCHEMES}, got {self.scheme!r}")
+        if self.scheme not in scheme_names():
+            raise ValueError(f"ExperimentConfig.scheme: expected one of {scheme_names()}, got {self.scheme!r}")
         if self.most_likely_mode not in MOST_LIKELY_MODES:
             raise ValueError(f"ExperimentConfig.most_likely_mode: expected one of {MOST_LIKELY_MODES}, "
                              f"got {self.most_likely_mode!r}")

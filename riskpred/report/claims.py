@@ -43,9 +43,9 @@ from riskpred.report.bootstrap import interval_side
 from riskpred.report.paper_reference import paper_differences
 from riskpred.report.slices import ordered_schemes
 from riskpred.report.tables import PaperTable
-from riskpred.risk.weights import WeightScheme
+from riskpred.risk.schemes import PAPER_SCHEMES
 
-BASELINE, LR, NS, LR_NS = (scheme.value for scheme in WeightScheme)
+BASELINE, LR, NS, LR_NS = PAPER_SCHEMES
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from riskpred.report.readable import words as axis_label
 from riskpred.report.slices import SliceConfig, binned_difference, map_bin_difference, per_example
 from riskpred.risk.heatmap import RiskHeatmap
 from riskpred.risk.paper_counts import paper_heatmaps
-from riskpred.risk.weights import SCHEMES, parse_scheme
+from riskpred.risk.schemes import PAPER_SCHEMES, parse_scheme
 
 DEFAULT_SPEED_EDGES = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 25.0, 40.0)  # m/s
 DEFAULT_WEIGHT_EDGES = (1.0, 3.25, 5.5, 7.75, 10.0)  # the quarters of [1, 10]
@@ -203,7 +203,7 @@ def plot_figure_1c(results: pd.DataFrame, heatmaps: Mapping[str, RiskHeatmap]) -
     per location-risk scheme in ``results`` (:func:`plot_fde_difference_map`,
     vehicles, most-likely FDE @3 s); a single note when ``results`` has no
     location-risk scheme."""
-    risky = [s for s in SCHEMES if parse_scheme(s).uses_location and s in set(results["scheme"])]
+    risky = [s for s in PAPER_SCHEMES if parse_scheme(s).uses("location") and s in set(results["scheme"])]
     names = sorted(heatmaps)
     if not risky or not names:
         fig, (ax,) = page_figure(1, panel_height_in=1.2)

@@ -35,7 +35,15 @@ from riskpred.report.slices import (
     VEHICLE_LOCATION_SLICES,
     ordered_schemes,
 )
-from riskpred.report.tables import SCHEME_LABELS, TABLE_SPECS, PaperTable, TableSpec, html_head, html_table
+from riskpred.report.tables import (
+    SCHEME_LABELS,
+    TABLE_SPECS,
+    PaperTable,
+    TableSpec,
+    html_head,
+    html_table,
+    scheme_label,
+)
 from riskpred.runtime import paths
 
 PAPER_SOURCE = "paper (nuScenes v1.0-trainval)"  # column label of the paper's values
@@ -272,7 +280,7 @@ def reference_html(tables: dict[str, PaperTable], paper: dict[str, pd.DataFrame]
         parts.append(f"<p><b>Table {key}.</b> {html.escape(table.spec.caption)}: {html.escape(label)} beside the "
                      f"{html.escape(PAPER_SOURCE)}, the paper's published values from its text (not computed here)</p>")
         columns = list(frame[label].columns)
-        rows = [[f"{html.escape(SCHEME_LABELS.get(scheme, scheme))}<br><small>{html.escape(source)}</small>",
+        rows = [[f"{html.escape(scheme_label(scheme))}<br><small>{html.escape(source)}</small>",
                  *("-" if not np.isfinite(v) else f"{v:.{d}f}" for v in frame.loc[scheme, source][columns])]
                 for scheme in frame.index for source in (label, PAPER_SOURCE)]
         parts.append(html_table("", html_head(table, "Model"), rows))

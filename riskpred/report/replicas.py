@@ -19,13 +19,11 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.slices import EXAMPLE_KEYS
-from riskpred.risk.weights import WeightScheme
 from riskpred.schema.results import RESULT_FILE, read_results
 from riskpred.schema.runs import run_folder, train_log
 
 # scheme pairs whose pedestrian examples carry the same weights
-SAME_PEDESTRIAN_WEIGHTS = ((WeightScheme.BASELINE.value, WeightScheme.NON_STATIONARY.value),
-                           (WeightScheme.LOCATION_RISK.value, WeightScheme.LOCATION_RISK_NON_STATIONARY.value))
+SAME_PEDESTRIAN_WEIGHTS = (("baseline", "non_stationary"), ("location_risk", "location_risk+non_stationary"))
 COMPARED = ("ade_ml", "fde_ml", "ade_best", "fde_best", "kde_nll")
 REPLICA_COLUMNS = ("seed", "scheme", "twin", "portable", "twin_portable", "examples", "identical",
                    "fde_ml", "twin_fde_ml", "mean_abs_difference", "max_abs_difference")
@@ -84,10 +82,10 @@ def seed_scale(study_dir: str | Path, status: pd.DataFrame, horizon_s: float = 3
     """One sentence (markdown) comparing the pedestrian models of the first two
     evaluated baseline seeds as ``compare_pedestrians`` does: the scale
     against which a replica pair's distance reads; None with fewer than two."""
-    seeds = sorted(status.loc[status["evaluated"] & (status["scheme"] == WeightScheme.BASELINE.value), "seed"])
+    seeds = sorted(status.loc[status["evaluated"] & (status["scheme"] == "baseline"), "seed"])
     if len(seeds) < 2:
         return None
-    runs = (run_folder(study_dir, WeightScheme.BASELINE.value, seed) for seed in seeds[:2])
+    runs = (run_folder(study_dir, "baseline", seed) for seed in seeds[:2])
     scale = compare_pedestrians(*runs, horizon_s=horizon_s)
     return (f"For scale, baseline seeds {seeds[0]} and {seeds[1]}: mean most-likely FDE @{horizon_s:g} s "
             f"{scale['fde_ml']:.3f} m and {scale['twin_fde_ml']:.3f} m, mean absolute difference "

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 from riskpred.schema.results import RESULT_COLUMNS
 
 EXAMPLE_KEYS = ("node_type", "scene", "t", "agent", "horizon_s")
@@ -49,7 +49,7 @@ def check_results(table: pd.DataFrame) -> None:
 def ordered_schemes(schemes) -> list[str]:
     """The paper's four schemes first, in its order, then any others alphabetically."""
     present = set(schemes)
-    return [s for s in SCHEMES if s in present] + sorted(present - set(SCHEMES))
+    return [s for s in PAPER_SCHEMES if s in present] + sorted(present - set(PAPER_SCHEMES))
 
 
 def location_category(weight, node_type: str, edges: tuple[float, float, float] = (3.25, 5.5, 7.75)) -> np.ndarray:

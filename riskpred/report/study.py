@@ -16,13 +16,13 @@ import pandas as pd
 
 from riskpred.report.constant_velocity import CV_COLUMNS, versus_constant_velocity
 from riskpred.risk.heatmap import load_heatmaps
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 from riskpred.runtime.run_lock import held_elsewhere
 from riskpred.schema.results import RESULT_FILE, read_results
 from riskpred.schema.runs import STUDY_SEEDS, read_run_json, run_evaluated, run_folder, segment_epochs, train_log
 
 
-def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
+def study_status(study_dir: str | Path, schemes: tuple[str, ...] = PAPER_SCHEMES,
                  seeds: tuple[int, ...] = STUDY_SEEDS) -> pd.DataFrame:
     """One row per planned run (scheme, seed): ``epochs`` trained of
     ``planned`` (the run's resolved config; NaN before it started),
@@ -58,7 +58,7 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
     return pd.DataFrame(rows)
 
 
-def study_losses(study_dir: str | Path, schemes: tuple[str, ...] = SCHEMES,
+def study_losses(study_dir: str | Path, schemes: tuple[str, ...] = PAPER_SCHEMES,
                  seeds: tuple[int, ...] = STUDY_SEEDS) -> pd.DataFrame:
     """The training loss of every finished epoch of every started run, long
     format: ``scheme``, ``seed``, ``epoch`` (1-based), ``node_type``,

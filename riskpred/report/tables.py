@@ -22,9 +22,14 @@ import pandas as pd
 from riskpred.report.bootstrap import BootstrapConfig, paired_bootstrap
 from riskpred.report.markdown import markdown_table
 from riskpred.report.slices import SliceConfig, ordered_schemes, paired_difference, per_example, slice_masks
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES, parse_scheme, scheme_names
 
-SCHEME_LABELS = dict(zip(SCHEMES, ("Baseline", "Location-Risk", "Non-Stationary", "Location-Risk+Non-Stationary")))
+SCHEME_LABELS = {name: parse_scheme(name).label for name in PAPER_SCHEMES}  # as the paper's tables print them
+
+
+def scheme_label(name: str) -> str:
+    """A scheme's label in tables (its registered one; an unknown name as it is)."""
+    return parse_scheme(name).label if name in scheme_names() else name
 
 
 @dataclass(frozen=True)
@@ -151,7 +156,7 @@ def _layout(table: PaperTable) -> tuple[list[str], list[str], list[list[str]], l
     slices = [s for _, s in columns]
     value_rows = []
     for scheme in table.values.index:
-        row = [SCHEME_LABELS.get(scheme, scheme)]
+        row = [scheme_label(scheme)]
         for col in columns:
             text = _fmt(table.values.loc[scheme, col], d)
             if best.loc[scheme, col]:
@@ -164,7 +169,7 @@ def _layout(table: PaperTable) -> tuple[list[str], list[str], list[list[str]], l
         value_rows.append(row)
     diff_rows = []
     for scheme in table.diff.index:
-        row = [SCHEME_LABELS.get(scheme, scheme)]
+        row = [scheme_label(scheme)]
         for col in columns:
             low, high = table.ci_low.loc[scheme, col], table.ci_high.loc[scheme, col]
             beyond = np.isfinite(low) and (low > 0 or high < 0)
@@ -192,7 +197,7 @@ def to_markdown(table: PaperTable) -> str:
     lines = [f"**Table {table.spec.key}.** {table.spec.caption} ({_legend(table)})", "",
              *markdown_table(header, [["", *slices], *value_rows])]
     if diff_rows:
-        lines += ["", f"Difference to {SCHEME_LABELS.get(table.baseline, table.baseline)} (scheme minus "
+        lines += ["", f"Difference to {scheme_label(table.baseline)} (scheme minus "
                   f"baseline, negative = better) with its {conf}% paired-bootstrap CI over the same examples; "
                   "* = CI excludes 0", "", *markdown_table(header, [["", *slices], *diff_rows])]
     return "\n".join(lines) + "\n"
@@ -237,7 +242,7 @@ def to_html(table: PaperTable) -> str:
     horizons = list(dict.fromkeys(h for h, _ in columns))
     slices = list(dict.fromkeys(s for _, s in columns))
     best = best_cells(table)
-    label = {s: html.escape(SCHEME_LABELS.get(s, s)) for s in [*table.values.index, *table.diff.index]}
+    label = {s: html.escape(scheme_label(s)) for s in [*table.values.index, *table.diff.index]}
     values = [[label[s], *(f"<b>{_fmt(table.values.loc[s, c], d)}</b>" if best.loc[s, c]
                            else _fmt(table.values.loc[s, c], d) for c in columns)] for s in table.values.index]
     caption = f"{table.spec.caption}, {table.spec.metric_label}"
@@ -254,7 +259,7 @@ def to_html(table: PaperTable) -> str:
               for sl in slices]
     spread += [[f"{label[s]} ±, {html.escape(sl)}", *(spread_cell(s, h, sl) for h in horizons)]
                for s in several for sl in slices]
-    seeds = ", ".join(f"{SCHEME_LABELS.get(s, s)} {int(table.seeds.loc[s].max())}" for s in several)
+    seeds = ", ".join(f"{scheme_label(s)} {int(table.seeds.loc[s].max())}" for s in several)
     out += html_table(f"Table {table.spec.key}: the test examples behind each value"
                       + (f"; ± the standard deviation over seeds of a scheme's mean ({html.escape(seeds)} seeds)"
                          if several else ""), _long_head(table, "slice"), spread)

@@ -23,7 +23,7 @@ from riskpred.report.bootstrap import BootstrapConfig, interval_side, paired_boo
 from riskpred.report.markdown import frame_markdown
 from riskpred.report.slices import paired_difference, per_example
 from riskpred.report.study import evaluated_results, study_status
-from riskpred.risk.weights import SCHEMES
+from riskpred.risk.schemes import PAPER_SCHEMES
 from riskpred.schema.results import RESULT_FILE, read_results
 from riskpred.schema.runs import STUDY_SEEDS, config_differences, run_evaluated, run_folder
 
@@ -38,7 +38,7 @@ VARIANT_COLUMNS = ("node_type", "metric", "examples", "baseline", "study", "vari
 def variant_runs(variant_dir: str | Path) -> list[tuple[str, int]]:
     """The (scheme, seed) of every started run in ``variant_dir`` (a run
     folder of the study's layout with its resolved config), in the study's order."""
-    return [(scheme, seed) for scheme in SCHEMES for seed in STUDY_SEEDS
+    return [(scheme, seed) for scheme in PAPER_SCHEMES for seed in STUDY_SEEDS
             if (run_folder(variant_dir, scheme, seed) / "checkpoints" / "config.json").is_file()]
 
 

@@ -29,7 +29,6 @@ import torch
 from riskpred.model.config import DynamicsLimits, ModelConfig
 from riskpred.model.names import original_name_table
 from riskpred.model.trajectron import Trajectron
-from riskpred.risk.weights import SCHEMES
 from riskpred.runtime.notices import describe
 from riskpred.runtime.paths import atomic_write_json
 from riskpred.training.checkpoints import checkpoint_path, save_checkpoint
@@ -200,13 +199,13 @@ def import_released(weights: Path | str, config: Path | str, out_dir: Path | str
     return ImportResult(path, preset, epoch, len(arrays))
 
 
-# the released nuScenes models by the paper's weight-scheme names (riskpred.risk.WeightScheme)
-RELEASED_NUSCENES = dict(zip(SCHEMES, (
-    "trajectron_int_ee_me",  # the Trajectron++ authors' int_ee_me, epoch 12, for the baseline
-    "paper_location_risk_int_ee_me",
-    "paper_no_stationary_int_ee_me",
-    "paper_location_risk_no_stationary_int_ee_me",
-)))
+# the released nuScenes models by the paper's weight-scheme names (risk.schemes.PAPER_SCHEMES)
+RELEASED_NUSCENES = {
+    "baseline": "trajectron_int_ee_me",  # the Trajectron++ authors' int_ee_me, epoch 12
+    "location_risk": "paper_location_risk_int_ee_me",
+    "non_stationary": "paper_no_stationary_int_ee_me",
+    "location_risk+non_stationary": "paper_location_risk_no_stationary_int_ee_me",
+}
 RELEASED_ETH_UCY = ("eth", "hotel", "univ", "zara1", "zara2")
 
 
