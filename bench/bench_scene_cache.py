@@ -35,7 +35,7 @@ def main() -> None:
     from riskpred.data.scenes import load_scene, save_scene
     from riskpred.experiments.data import load_experiment_data
 
-    data = load_experiment_data(None, "v1.0-sumo")
+    data = load_experiment_data()
     scenes = [*data.train_scenes, *data.test_scenes]
     times: dict[str, list[float]] = {"packed bits": [], "plain bytes": []}
     sizes = {}

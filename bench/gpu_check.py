@@ -57,7 +57,7 @@ def prepare(out: Path) -> None:
     """The check's inputs under ``out``: the sample city's train scene arrays and zara1's text files."""
     from riskpred.experiments.data import load_experiment_data
 
-    data = load_experiment_data(None, "v1.0-sumo")
+    data = load_experiment_data()
     if out.exists():
         shutil.rmtree(out)
     write_scene_set(out / CITY, data.train_scenes, {"split": data.train_split}, nuscenes_config())

@@ -16,6 +16,7 @@ from test_train_command import VERSION, _scene
 
 from riskpred import cli
 from riskpred.experiments import data as datasets
+from riskpred.experiments.config import DataSource
 from riskpred.model.config import ModelConfig
 from riskpred.model.trajectron import Trajectron
 from riskpred.training.checkpoints import checkpoint_path, load_checkpoint
@@ -57,7 +58,7 @@ def test_a_truncated_scene_cache_is_rebuilt_with_one_warning(dataroot, tmp_path,
 
 def test_unreadable_heatmaps_of_a_run_are_rebuilt_to_the_same_values(dataroot, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
-    data = datasets.load_experiment_data(str(dataroot), VERSION, train_split="train", test_split="train")
+    data = datasets.load_experiment_data(DataSource(str(dataroot), VERSION, train_split="train", test_split="train"))
     path = tmp_path / "run" / "heatmaps.npz"
     built = datasets.experiment_heatmaps(data, path=path)
     truncate(path)

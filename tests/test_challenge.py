@@ -92,7 +92,7 @@ def small(city, tmp_path_factory):
 @pytest.fixture(scope="module")
 def run(small):
     """A tiny run: 1 epoch on every 5th timestep of the small city's train split, in riskpred train's layout."""
-    from riskpred.experiments.config import ExperimentConfig
+    from riskpred.experiments.config import ExperimentConfig, RunConfig
     from riskpred.experiments.data import load_scenes
     from riskpred.experiments.study import train_scheme
     from riskpred.runtime.paths import atomic_write_json
@@ -101,7 +101,7 @@ def run(small):
     scenes, _ = load_scenes(root, VERSION, "train")
     cfg = ExperimentConfig(epochs=1, train_stride=5, batch_size=64, augment=False, torch_threads=1)
     out = work / "run"
-    train_scheme(scenes, {}, cfg, out / "checkpoints", progress=False)
+    train_scheme(RunConfig(cfg, out, progress=False), scenes, {})
     atomic_write_json(out / "config.json", {"experiment": cfg.to_dict(), "data": nuscenes_config().to_dict()})
     return out
 

@@ -10,8 +10,8 @@ from riskpred.commands import add_device_arguments, apply_threads, check_device,
 
 
 def register(subparsers) -> None:
+    from riskpred.experiments.config import SAMPLE_CITY_VERSION
     from riskpred.experiments.control_spread import ControlSpreadConfig
-    from riskpred.experiments.data import SAMPLE_CITY_VERSION
     from riskpred.experiments.latent import LatentDiagnosticsConfig
 
     default = dataclass_defaults(LatentDiagnosticsConfig)

@@ -12,8 +12,7 @@ from riskpred.runtime.numerics import pin_portable_numerics
 
 
 def register(subparsers) -> None:
-    from riskpred.experiments.config import MOST_LIKELY_MODES, ExperimentConfig
-    from riskpred.experiments.data import SAMPLE_CITY_VERSION
+    from riskpred.experiments.config import MOST_LIKELY_MODES, SAMPLE_CITY_VERSION, ExperimentConfig
     from riskpred.training.import_weights import RELEASED_NUSCENES
 
     default = dataclass_defaults(ExperimentConfig)
@@ -50,7 +49,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.portable_numerics:  # before torch computes anything in this process
         pin_portable_numerics()
-    from riskpred.experiments.config import ExperimentConfig
+    from riskpred.experiments.config import DataSource, ExperimentConfig
     from riskpred.experiments.study import evaluate_checkpoint
 
     check_device(args.device)
@@ -60,13 +59,12 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
-    if args.dataroot:
-        args.dataroot = os.path.abspath(args.dataroot)
+    source = DataSource(os.path.abspath(args.dataroot) if args.dataroot else None, args.version,
+                        train_split=args.train_split, test_split=args.test_split)
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, kde_samples=args.kde_samples,
                            eval_batch_size=args.eval_batch_size, eval_stride=args.eval_stride,
                            most_likely_mode=args.most_likely_mode, device=args.device)
-    metrics = evaluate_checkpoint(args.dataroot, args.version, Path(args.model), cfg, out,
-                                  train_split=args.train_split, test_split=args.test_split)
+    metrics = evaluate_checkpoint(source, Path(args.model), cfg, out)
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(out), "checkpoint": metrics["checkpoint"], "fde_ml_3s": fde3}))
     return 0

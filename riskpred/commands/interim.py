@@ -55,9 +55,8 @@ def recorded_train_arguments(command: str) -> argparse.Namespace:
 def run(args: argparse.Namespace) -> int:
     if args.portable_numerics:  # before torch computes anything in this process: each library reads its variable once
         pin_portable_numerics()
-    import dataclasses
 
-    from riskpred.commands.train import experiment_config
+    from riskpred.commands.train import run_config
     from riskpred.experiments.data import load_experiment_data
     from riskpred.experiments.interim import interim_check, run_epoch
 
@@ -67,9 +66,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--out: {args.out} is a folder; expected the path of a CSV file")
     files = [run_epoch(args.run, epoch) for epoch in chosen_epochs(args.run, args.epochs)]
     trained = recorded_train_arguments(files[-1].command)
-    cfg = dataclasses.replace(experiment_config(trained), device=args.device)
-    data = load_experiment_data(trained.dataroot, trained.version, train_split=trained.train_split,
-                                test_split=trained.test_split)
+    run = run_config(trained).on(args.device)
+    cfg, data = run.experiment, load_experiment_data(run.source)
     batches = "every test batch" if args.batch_stride == 1 else f"test batches 0, {args.batch_stride}, ..."
     tables = []
     for file in files:

@@ -1,7 +1,7 @@
 """``riskpred train``: train one weight scheme, evaluate it on the test split.
 
 Under ``torchrun --nproc_per_node=N`` (``WORLD_SIZE`` > 1) the training is
-data-parallel (``riskpred.distributed``: one GPU per rank with NCCL for a
+data-parallel (``training.distributed``: one GPU per rank with NCCL for a
 CUDA ``--device``, gloo processes on CPU); rank 0 then evaluates alone."""
 from __future__ import annotations
 
@@ -19,8 +19,7 @@ from riskpred.runtime.run_lock import exclusive_run
 
 
 def register(subparsers) -> None:
-    from riskpred.experiments.config import MOST_LIKELY_MODES, ExperimentConfig
-    from riskpred.experiments.data import SAMPLE_CITY_VERSION
+    from riskpred.experiments.config import MOST_LIKELY_MODES, SAMPLE_CITY_VERSION, ExperimentConfig, RunConfig
     from riskpred.model.config import LOSS_NORMALISATIONS, ModelConfig
     from riskpred.risk.schemes import scheme_names
 
@@ -69,10 +68,10 @@ def register(subparsers) -> None:
                         help="cap torch, MKL and oneDNN at their AVX2 code (riskpred.runtime.numerics), as the "
                              "tests do: the evaluation then gives the same floats on any AVX2 or AVX-512 machine, so "
                              "the committed study's audit can require them (slower on AVX-512)")
-    parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, metavar="BATCHES",
+    parser.add_argument("--checkpoint-every", type=int, default=RunConfig.checkpoint_every, metavar="BATCHES",
                         help="also save the epoch in progress after every this many of its batches (the "
                              "partial_epoch.pt beside the epoch files), so that a run stopped within an epoch "
-                             f"resumes there, with the same result (default {DEFAULT_CHECKPOINT_EVERY}; 0: only "
+                             f"resumes there, with the same result (default {RunConfig.checkpoint_every}; 0: only "
                              "at the end of each epoch)")
     add_tensorboard_argument(parser)
     parser.add_argument("--fresh", action="store_true", help="discard an earlier run in --out instead of resuming")
@@ -80,9 +79,6 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-# 1-4 minutes of the sample city's VEHICLE training on one CPU thread (0.65-2.3 s a batch on the
-# machines it ran on); a 3.8 MB file each time
-DEFAULT_CHECKPOINT_EVERY = 100
 POSITIVE_ARGUMENTS = ("epochs", "batch_size", "eval_batch_size", "kde_samples", "train_stride", "eval_stride")
 RUN_FILES = ("checkpoints", "heatmaps.npz", "metrics.json")  # what marks a folder as a run of this command
 
@@ -105,48 +101,48 @@ def check_arguments(args: argparse.Namespace) -> None:
                          "--fresh would delete them")
 
 
-def experiment_config(args: argparse.Namespace):
-    """The ``ExperimentConfig`` of parsed ``riskpred train`` arguments (also
-    read back from a run's recorded command line by ``experiments.interim``)."""
-    from riskpred.experiments.config import ExperimentConfig
+def run_config(args: argparse.Namespace):
+    """The ``RunConfig`` of parsed ``riskpred train`` arguments, built once and
+    passed whole (also read back from a run's recorded command line by
+    ``riskpred interim``). A relative ``--dataroot`` is read from the working
+    directory, as ``--out`` and ``riskpred preprocess`` read theirs."""
+    from riskpred.experiments.config import DataSource, ExperimentConfig, RunConfig
     from riskpred.model.config import ModelConfig
 
-    return ExperimentConfig(scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
-                            eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
-                            augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
-                            train_stride=args.train_stride, eval_stride=args.eval_stride,
-                            most_likely_mode=args.most_likely_mode,
-                            model=dataclasses.replace(ModelConfig.int_ee_me(),
-                                                      loss_normalisation=args.loss_normalisation))
+    experiment = ExperimentConfig(
+        scheme=args.scheme, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
+        eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
+        augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
+        train_stride=args.train_stride, eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode,
+        model=dataclasses.replace(ModelConfig.int_ee_me(), loss_normalisation=args.loss_normalisation))
+    source = DataSource(os.path.abspath(args.dataroot) if args.dataroot else None, args.version,
+                        train_split=args.train_split, test_split=args.test_split)
+    return RunConfig(experiment, Path(args.out), source, fresh=args.fresh, checkpoint_every=args.checkpoint_every,
+                     tensorboard=args.tensorboard)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.portable_numerics:  # before torch computes anything in this process: each library reads its variable once
         pin_portable_numerics()
-    from riskpred.experiments.study import run_experiment
+    from riskpred.experiments.study import run_experiment, train_distributed
     from riskpred.training import distributed
 
     check_device(args.device)
     check_arguments(args)
     check_tensorboard(args.tensorboard)
-    if args.dataroot:  # relative to the working directory, as --out and as riskpred preprocess reads it
-        args.dataroot = os.path.abspath(args.dataroot)
-    cfg = experiment_config(args)
-    out = Path(args.out)
-    created = not out.exists()
+    run = run_config(args)
+    created = not run.out.exists()
     first_rank = os.environ.get("RANK", "0") == "0"  # rank 0 alone writes (and holds the folder)
-    with exclusive_run(out) if first_rank else contextlib.nullcontext():
+    with exclusive_run(run.out) if first_rank else contextlib.nullcontext():
         try:
             if distributed.launched_by_torchrun():
-                if not _train_under_torchrun(args, cfg):
+                if not train_distributed(run):
                     return 0  # ranks other than 0: training done, rank 0 evaluates
-                args.fresh = False  # rank 0 already discarded the earlier run before training
-            metrics = run_experiment(args.dataroot, args.version, cfg, out, fresh=args.fresh,
-                                     train_split=args.train_split, test_split=args.test_split,
-                                     tensorboard_dir=args.tensorboard, partial_every=args.checkpoint_every or None)
+                run = dataclasses.replace(run, fresh=False)  # rank 0 already discarded the earlier run
+            metrics = run_experiment(run)
         except BaseException:
             if created and first_rank:
-                discard_unfinished(out)
+                discard_unfinished(run.out)
             raise
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(args.out), "scheme": args.scheme, "fde_ml_3s": fde3}))
@@ -158,43 +154,3 @@ def discard_unfinished(out: Path) -> None:
     saved an epoch or a partial one (then ``out`` is a run that the same command resumes)."""
     if out.exists() and not any(out.rglob("epoch_*.pt")) and not any(out.rglob("partial_epoch.pt")):
         shutil.rmtree(out, ignore_errors=True)
-
-
-def _train_under_torchrun(args: argparse.Namespace, cfg) -> bool:
-    """Data-parallel training into ``args.out`` (the folders and files of
-    ``run_experiment``); True on rank 0, which then evaluates the trained model
-    with ``run_experiment`` (it finds the finished checkpoints and resumes them)."""
-    from riskpred.experiments.study import train_scheme
-    from riskpred.training import distributed
-
-    with distributed.process_group(args.device) as (info, device):
-        # rank 0 first: it builds the caches (sample city, scene arrays) and the heatmaps; the others read them
-        if info.rank == 0:
-            inputs = _training_inputs(args, cfg, write=True)
-        distributed.barrier()
-        if info.rank != 0:
-            inputs = _training_inputs(args, cfg, write=False)
-        train_scheme(*inputs, dataclasses.replace(cfg, device=device), Path(args.out) / "checkpoints",
-                     tensorboard_dir=args.tensorboard,  # rank 0 writes it
-                     partial_every=args.checkpoint_every or None)
-    return info.rank == 0
-
-
-def _training_inputs(args: argparse.Namespace, cfg, write: bool):
-    """(training scenes, heatmaps) as ``run_experiment`` makes them, after the
-    same checks; ``write``: discard an earlier run (``--fresh``) and write
-    ``heatmaps.npz`` if absent or unreadable."""
-    from riskpred.experiments.data import experiment_heatmaps, load_experiment_data
-    from riskpred.experiments.study import check_examples
-    from riskpred.risk import load_heatmaps
-
-    data = load_experiment_data(args.dataroot, args.version, train_split=args.train_split,
-                                test_split=args.test_split)
-    check_examples(data, cfg)
-    out = Path(args.out)
-    if write and args.fresh and out.exists():
-        shutil.rmtree(out)
-    heatmap_path = out / "heatmaps.npz"
-    if write:
-        return data.train_scenes, experiment_heatmaps(data, path=heatmap_path)
-    return data.train_scenes, load_heatmaps(heatmap_path)

@@ -1,5 +1,6 @@
 """Typed configurations of the experiments, and the constants of their
-protocols: the paper's study (``ExperimentConfig``), an ETH/UCY run
+protocols: the paper's study (``ExperimentConfig``), the data a run reads
+(``DataSource``), one ``riskpred train`` whole (``RunConfig``), an ETH/UCY run
 (``EthUcyRunConfig``) and an ETH/UCY evaluation (``EthUcyEvalConfig``).
 Times in seconds, horizons in steps unless named ``_s``. Validated on
 construction; nothing here trains or reads data.
@@ -8,15 +9,18 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from riskpred.data.config import DERIVATIVE_MODES, DataConfig, eth_ucy_config
 from riskpred.data.eth_ucy import SPLITS
+from riskpred.data.sample_city.config import SampleCityConfig
 from riskpred.model.config import ModelConfig
 from riskpred.risk.schemes import scheme_names
 from riskpred.schema.eth_ucy import PUBLISHED_EPOCHS
 from riskpred.training.config import TrainConfig
 
 MOST_LIKELY_MODES = ("most_likely_z", "full_dist_mode")
+SAMPLE_CITY_VERSION = SampleCityConfig.version  # the embedded city's version folder
 
 
 @dataclass
@@ -69,6 +73,52 @@ class ExperimentConfig:
         if "model" in values:
             values["model"] = ModelConfig.from_dict(data["model"])
         return cls(**values)
+
+
+@dataclass(frozen=True)
+class DataSource:
+    """The data a run reads: a nuScenes-format ``dataroot`` and ``version``, or
+    (``dataroot`` None) the embedded sample city built from ``city_seed``, and
+    the splits that train and test (None: the dataset's own, see
+    ``experiments.data.experiment_splits``)."""
+
+    dataroot: str | None = None
+    version: str = SAMPLE_CITY_VERSION
+    city_seed: int = 0
+    train_split: str | None = None
+    test_split: str | None = None
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One ``riskpred train`` whole, built once from its command line: what it
+    computes (``experiment``), from which data (``source``), where it writes
+    (``out``: the run folder) and how (``fresh``: discard an earlier run there
+    instead of resuming it; ``checkpoint_every`` K: also save the epoch in
+    progress after every K of its batches, 0 only whole epochs;
+    ``tensorboard``: a folder for the per-step scalars; ``progress``: bars)."""
+
+    experiment: ExperimentConfig
+    out: Path
+    source: DataSource = field(default_factory=DataSource)
+    fresh: bool = False
+    checkpoint_every: int = 100  # a partial checkpoint is one small file, rewritten in place
+    tensorboard: Path | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "out", Path(self.out))
+        if self.checkpoint_every < 0:
+            raise ValueError(f"RunConfig.checkpoint_every: expected >= 0 batches, got {self.checkpoint_every}")
+
+    @property
+    def train(self) -> TrainConfig:
+        """The training loop's configuration: the nuScenes preset at the run's epochs and seed."""
+        return TrainConfig.int_ee_me(epochs=self.experiment.epochs, seed=self.experiment.seed)
+
+    def on(self, device) -> "RunConfig":
+        """The same run on another torch device (a torchrun rank's own)."""
+        return dataclasses.replace(self, experiment=dataclasses.replace(self.experiment, device=device))
 
 
 # ------------------------------------------------------------ ETH/UCY

@@ -21,11 +21,10 @@ from riskpred.data.cache import cached_scene_set
 from riskpred.data.config import DataConfig, nuscenes_config
 from riskpred.data.nuscenes import dataroot_fingerprint
 from riskpred.data.scenes import SceneArrays
+from riskpred.experiments.config import DataSource
 from riskpred.risk import HeatmapConfig, RiskHeatmap, build_heatmap, location_weights
 from riskpred.runtime import paths
 from riskpred.runtime.notices import describe, warn
-
-SAMPLE_CITY_VERSION = "v1.0-sumo"
 
 
 def dataset_location(dataroot: str | None, version: str, seed: int = 0) -> tuple[Path, str]:
@@ -134,14 +133,13 @@ class ExperimentData:
         return sorted({s.map_name for s in self.train_scenes + self.test_scenes})
 
 
-def load_experiment_data(dataroot: str | None, version: str, city_seed: int = 0,
-                         train_split: str | None = None, test_split: str | None = None) -> ExperimentData:
+def load_experiment_data(source: DataSource = DataSource()) -> ExperimentData:
     """The one entry point to an experiment's data, for the study, the train
     command, the notebooks and the tests: the dataroot (checked; None: the
-    sample city of ``city_seed``), the splits (``checked_splits``) and their
-    cached scene arrays."""
-    root, version = dataset_location(dataroot, version, seed=city_seed)
-    train_split, test_split = checked_splits(root, version, train_split, test_split)
+    sample city of ``source.city_seed``), the splits (``checked_splits``) and
+    their cached scene arrays."""
+    root, version = dataset_location(source.dataroot, source.version, seed=source.city_seed)
+    train_split, test_split = checked_splits(root, version, source.train_split, source.test_split)
     return ExperimentData(root, version, train_split, test_split, load_scenes(root, version, train_split)[0],
                           load_scenes(root, version, test_split)[0])
 

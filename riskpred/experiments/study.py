@@ -18,7 +18,7 @@ from tqdm import tqdm
 from riskpred.data.config import DataConfig, nuscenes_config
 from riskpred.data.examples import Counted, ExampleBuilder, example_index, iterate_batches, strided
 from riskpred.data.scenes import SceneArrays
-from riskpred.experiments.config import ExperimentConfig
+from riskpred.experiments.config import DataSource, ExperimentConfig, RunConfig
 from riskpred.experiments.data import ExperimentData, batch_metadata, experiment_heatmaps, load_experiment_data
 from riskpred.experiments.metric_columns import OFF_ROAD_NODE_TYPE, STANDARD_COLUMNS, DrivableMasks, horizon_columns
 from riskpred.experiments.near_miss import (
@@ -33,14 +33,13 @@ from riskpred.experiments.sampling import seeded_draws
 from riskpred.model.constant_velocity import constant_velocity
 from riskpred.model.trajectron import Trajectron
 from riskpred.report.slices import slice_labels
-from riskpred.risk import RiskHeatmap, weight_batch
+from riskpred.risk import RiskHeatmap, load_heatmaps, weight_batch
 from riskpred.runtime import paths
 from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.runtime.paths import atomic_write_json
 from riskpred.schema.results import RESULT_COLUMNS, RESULT_FILE, column_means, write_results
 from riskpred.training import distributed
 from riskpred.training.checkpoints import epoch_folder, load_model
-from riskpred.training.config import TrainConfig
 from riskpred.training.loop import TrainResult, train
 from riskpred.training.provenance import command_line, invocation, source_commit
 
@@ -84,34 +83,61 @@ def training_data(cfg: ExperimentConfig, data_config: DataConfig) -> dict:
             "node_types": list(cfg.node_types), "data_config": data_config.to_dict()}
 
 
-def train_scheme(train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap], cfg: ExperimentConfig,
-                 out_dir: Path, data_config: DataConfig | None = None, progress: bool = True,
-                 tensorboard_dir: Path | str | None = None, commit: dict | None = None,
-                 partial_every: int | None = None) -> TrainResult:
-    """Train Trajectron++ with the loss weights of ``cfg.scheme``; the
-    checkpoints and the resolved config land in ``out_dir`` (resumed if
-    present), the epoch files beside the config (``epoch_folder``); per-step
-    TensorBoard scalars in ``tensorboard_dir`` when given (``train``).
+def train_scheme(run: RunConfig, train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap],
+                 commit: dict | None = None, data_config: DataConfig | None = None) -> TrainResult:
+    """Train Trajectron++ with the loss weights of the run's scheme into
+    ``run.out/checkpoints`` (resumed if present): the resolved config and the
+    training log there, the epoch files beside them (``epoch_folder``), a
+    partial checkpoint every ``run.checkpoint_every`` batches, per-step
+    TensorBoard scalars in ``run.tensorboard`` when given (``train``).
     ``commit`` (``source_commit``, default: taken now) is what the training
     segment records: a caller that writes into the repository before it
-    (``run_experiment``'s heatmaps) takes it first, so its own outputs do not
-    count as a changed tree. ``partial_every`` K: the epoch in progress is
-    saved after every K batches too (``train``)."""
+    (``training_inputs``' heatmaps) takes it first, so its own outputs do not
+    count as a changed tree."""
+    cfg = run.experiment
     data_config = data_config or nuscenes_config()
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     model = Trajectron(cfg.model)
     builders = {nt: ExampleBuilder(train_scenes, nt, data_config) for nt in cfg.node_types}
-    train_cfg = TrainConfig.int_ee_me(epochs=cfg.epochs, seed=cfg.seed)
-    out_dir = Path(out_dir)
-    result = train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), train_cfg, out_dir,
-                   device=cfg.device, progress=progress, provenance=invocation(cfg.device, commit),
+    out_dir = run.out / "checkpoints"
+    result = train(model, _train_batches(train_scenes, heatmaps, data_config, cfg, builders), run.train, out_dir,
+                   device=cfg.device, progress=run.progress, provenance=invocation(cfg.device, commit),
                    data=training_data(cfg, data_config), checkpoint_dir=epoch_folder(out_dir),
-                   tensorboard_dir=tensorboard_dir, partial_every=partial_every)
+                   tensorboard_dir=run.tensorboard, partial_every=run.checkpoint_every or None)
     if distributed.is_rank_zero():  # after train: a refused resume leaves the folder's record as it was
         atomic_write_json(out_dir / "experiment.json", cfg.to_dict())
     return result
+
+
+def training_inputs(run: RunConfig, write: bool = True) -> tuple[ExperimentData, dict[str, RiskHeatmap]]:
+    """The run's data, checked (``check_examples``: a refused run leaves
+    ``run.out`` as it was), and the location-risk heatmaps it weights with.
+    ``write``: first discard an earlier run (``run.fresh``), then read
+    ``heatmaps.npz`` or build and write it; without (a torchrun rank other
+    than 0, after rank 0 wrote it): read it."""
+    data = load_experiment_data(run.source)
+    check_examples(data, run.experiment)
+    if write and run.fresh and run.out.exists():
+        shutil.rmtree(run.out)
+    path = run.out / "heatmaps.npz"
+    return data, experiment_heatmaps(data, path=path) if write else load_heatmaps(path)
+
+
+def train_distributed(run: RunConfig) -> bool:
+    """Data-parallel training of ``run`` under torchrun (``training.distributed``);
+    True on rank 0, which then evaluates with ``run_experiment`` (it finds the
+    finished checkpoints and resumes them)."""
+    with distributed.process_group(run.experiment.device) as (info, device):
+        # rank 0 first: it builds the caches (sample city, scene arrays) and the heatmaps; the others read them
+        if info.rank == 0:
+            data, heatmaps = training_inputs(run, write=True)
+        distributed.barrier()
+        if info.rank != 0:
+            data, heatmaps = training_inputs(run, write=False)
+        train_scheme(run.on(device), data.train_scenes, heatmaps)  # rank 0 writes the TensorBoard scalars
+    return info.rank == 0
 
 
 # ----------------------------------------------------------------- evaluation
@@ -193,32 +219,21 @@ def _no_examples(what: str, split_option: str, split: str, scenes: int, stride_o
     return f"{split_option} {split}: {found}; pass a {split_option} whose scenes have such tracks"
 
 
-def run_experiment(dataroot: str | None, version: str, cfg: ExperimentConfig, out_dir: Path,
-                   progress: bool = True, fresh: bool = False, city_seed: int = 0,
-                   train_split: str | None = None, test_split: str | None = None,
-                   tensorboard_dir: Path | str | None = None, partial_every: int | None = None) -> dict:
+def run_experiment(run: RunConfig) -> dict:
     """Train one scheme on the train split, evaluate on the test split, and
-    write the result table (``RESULT_FILE``), ``metrics.json`` and ``config.json`` to ``out_dir``.
-    An existing run in ``out_dir`` is resumed, or with ``fresh`` discarded first
-    (after the data are checked: a refused run leaves ``out_dir`` as it was);
-    ``partial_every``: as ``train_scheme``."""
-    out_dir = Path(out_dir)
-    commit = source_commit(outputs=out_dir)  # the code as it is when the run starts
-    data = load_experiment_data(dataroot, version, city_seed, train_split, test_split)
-    check_examples(data, cfg)
-    if fresh and out_dir.exists():
-        shutil.rmtree(out_dir)
-    heatmaps = experiment_heatmaps(data, path=out_dir / "heatmaps.npz")
-    result = train_scheme(data.train_scenes, heatmaps, cfg, out_dir / "checkpoints", progress=progress,
-                          tensorboard_dir=tensorboard_dir, commit=commit, partial_every=partial_every)
-    model, _ = load_model(out_dir, device=cfg.device)
-    return evaluate_into(model, data, heatmaps, cfg, out_dir, progress, {
+    write the result table (``RESULT_FILE``), ``metrics.json`` and
+    ``config.json`` to ``run.out``. An earlier run there is resumed, or with
+    ``run.fresh`` discarded first (after the data are checked)."""
+    commit = source_commit(outputs=run.out)  # the code as it is when the run starts
+    data, heatmaps = training_inputs(run)
+    result = train_scheme(run, data.train_scenes, heatmaps, commit)
+    model, _ = load_model(run.out, device=run.experiment.device)
+    return evaluate_into(model, data, heatmaps, run.experiment, run.out, run.progress, {
         "epoch_losses": result.epoch_losses, "training_segments": result.segments, **commit})
 
 
-def evaluate_checkpoint(dataroot: str | None, version: str, model_dir: Path, cfg: ExperimentConfig, out_dir: Path,
-                        progress: bool = True, city_seed: int = 0, train_split: str | None = None,
-                        test_split: str | None = None) -> dict:
+def evaluate_checkpoint(source: DataSource, model_dir: Path, cfg: ExperimentConfig, out_dir: Path,
+                        progress: bool = True) -> dict:
     """Evaluate the trained or imported model in ``model_dir`` (``load_model``:
     its newest epoch) on the test split as ``run_experiment`` evaluates a run it
     trained, and write the same files to ``out_dir``: the per-example table
@@ -229,7 +244,7 @@ def evaluate_checkpoint(dataroot: str | None, version: str, model_dir: Path, cfg
     commit = source_commit(outputs=out_dir)
     model, checkpoint = load_model(model_dir, device=cfg.device)
     cfg = dataclasses.replace(cfg, model=model.cfg)
-    data = load_experiment_data(dataroot, version, city_seed, train_split, test_split)
+    data = load_experiment_data(source)
     check_examples(data, cfg)
     heatmaps = experiment_heatmaps(data, path=out_dir / "heatmaps.npz")
     return evaluate_into(model, data, heatmaps, cfg, out_dir, progress,
