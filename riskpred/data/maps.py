@@ -212,7 +212,7 @@ def crop_patches(atlas: MapAtlas, map_index: torch.Tensor, centre_px: torch.Tens
     local = theta.flip(1) * scale
     local[:, :, 2] -= origin.flip(-1).double() * scale + 1.0
     local = local.float()
-    # affine_grid(local) (align_corners=True) as one broadcast sum, 2x faster:
+    # affine_grid(local) (align_corners=True) written out as one broadcast sum:
     # grid[b, r, s] = local[b] @ (u_s, v_r, 1), u and v evenly from -1 to 1
     u = torch.linspace(-1.0, 1.0, cols, device=device)
     v = torch.linspace(-1.0, 1.0, rows, device=device)

@@ -34,10 +34,9 @@ class CNNMapEncoder(nn.Module):
         """[B, C, H, W] in [0, 1] -> [B, output_size]"""
         if tuple(patch.shape[-2:]) != tuple(self.patch_hw):
             raise ValueError(f"map_patch: expected spatial size {self.patch_hw}, got {tuple(patch.shape[-2:])}")
-        # channels-last: oneDNN's convolutions over these few channels run about
-        # 1.5x faster in that layout (forward and backward), same sums up to
-        # float rounding; ``flatten`` reads the logical [C, h, w] order in
-        # either layout.
+        # channels-last, the layout oneDNN's convolutions over few channels are
+        # fastest in: the same sums up to float rounding; ``flatten`` reads the
+        # logical [C, h, w] order in either layout.
         x = (patch * 2.0 - 1.0).contiguous(memory_format=torch.channels_last)
         for conv in self.convs:
             x = nn.functional.leaky_relu(conv(x), 0.2)

@@ -28,13 +28,11 @@ def study_status(study_dir: str | Path, schemes: tuple[str, ...] = PAPER_SCHEMES
     ``planned`` (the run's resolved config; NaN before it started),
     ``evaluated`` (its ``metrics.json`` and result table exist), ``running``
     (a ``riskpred train`` holds its folder now, ``runtime.run_lock``),
-    ``train_hours`` the wall-clock hours of its epochs where they were
-    recorded, over ``timed_epochs`` of them (segments recorded before the
-    seconds were lack them; an epoch split between invocations in the shares
-    of ``segment_epochs``), ``eval_hours`` the wall-clock hours of its
-    evaluation (NaN before it, or where its ``metrics.json`` predates the
-    record), ``device`` / ``threads`` of its last segment, and ``state`` in
-    words."""
+    ``train_hours`` the wall-clock hours of the segments that record them,
+    over the ``timed_epochs`` those trained (an epoch split between
+    invocations in the shares of ``segment_epochs``), ``eval_hours`` the
+    wall-clock hours of its evaluation (NaN before it), ``device`` /
+    ``threads`` of its last segment, and ``state`` in words."""
     rows = []
     for scheme in schemes:
         for seed in seeds:

@@ -15,10 +15,10 @@ annealer step counters), ``optimizers`` / ``schedulers`` (per node type),
 ``rng`` (python, numpy, torch CPU and CUDA states; ``rng_by_rank`` under
 torchrun), ``history``, the config and ``segments``: which invocation trained
 which epochs (first and last epoch, the wall-clock seconds its epochs took,
-``train_seconds``, plus the caller's provenance, e.g. the commit and command;
-segments recorded before the seconds were lack them), so a run resumed across invocations says what ran where;
-imported weights, and a checkpoint written before segments were recorded,
-count their epochs as one segment with ``recorded: False``. When the caller
+``train_seconds``, plus the caller's provenance, e.g. the commit and command),
+so a run resumed across invocations says what ran where; imported weights,
+and a checkpoint without segments, count their epochs as one segment with
+``recorded: False``. When the caller
 says what the batches are drawn from (``data``, e.g. the ETH/UCY split and
 derivative), the checkpoint holds that too, and a resume on other data is
 refused (``check_resumable``).
@@ -147,7 +147,7 @@ def save_checkpoint(path: Path, epoch: int, model: Trajectron, opts, scheds, his
 
 def _unrecorded(epoch: int) -> list[dict]:
     """Epochs 1..``epoch`` as one segment whose invocation is unknown (imported
-    weights, checkpoints written before segments were recorded)."""
+    weights, a checkpoint without segments)."""
     return [{"first_epoch": 1, "last_epoch": int(epoch), "recorded": False}]
 
 

@@ -154,64 +154,91 @@ def train(
     checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir is not None else out_dir / "checkpoints"
     device = torch.device(device)
     dist_info = distributed.current()
-    writer_rank = dist_info is None or dist_info.rank == 0
     config = resolved_config(model.cfg, cfg)
     model.to(device)
     opts, scheds = make_optimizers(model, cfg)
     found = resume_point(checkpoint_dir, device, cfg.epochs) if resume else None
     history, segments, start_epoch, within = _restore(found, model, opts, scheds, cfg, config, data, dist_info)
     replicas = distributed.wrap_node_models(model, device) if dist_info else None
-    if writer_rank:
+    first = {"first_epoch": start_epoch, **(within.segment_end("start_batch") if within else {})}
+    session = _Session(model, opts, scheds, history, segments, config, data, out_dir, checkpoint_dir, dist_info,
+                       provenance, first)
+    if session.writer_rank:
         atomic_write_json(out_dir / "config.json", config)
     if tensorboard_dir is None and cfg.tensorboard:
         tensorboard_dir = out_dir / "tensorboard"
     log = None  # opened only where there are steps to log: a finished run resumed adds no event file
-    if tensorboard_dir is not None and writer_rank and start_epoch <= cfg.epochs:
+    if tensorboard_dir is not None and session.writer_rank and start_epoch <= cfg.epochs:
         log = ScalarLog.open(tensorboard_dir, model)
     last = found[0] if found else None
     model.train()
-    started = time.perf_counter()
-    # where this call starts: within its first epoch when it resumes a partial checkpoint
-    first = {"first_epoch": start_epoch, **(within.segment_end("start_batch") if within else {})}
-
-    def this_call(epoch: int, stopped: dict | None = None) -> dict:
-        """This call's segment up to now, with its wall-clock seconds (batches built, steps taken, partial
-        checkpoints saved); ``stopped``: it is within ``epoch``, after that many of its batches."""
-        return {**first, "last_epoch": epoch, **(stopped or {}),
-                "train_seconds": round(time.perf_counter() - started, 3), **(provenance or {})}
-
-    def save(path: Path, finished: int, segment: dict, within_next: "EpochProgress | None" = None) -> None:
-        """The checkpoint of ``finished`` epochs (with ``within_next``: the
-        partial one, that far into the next) and the training log, on rank 0;
-        an epoch's file replaces the partial checkpoint. Every rank waits for it."""
-        rng_by_rank = distributed.gather_objects(rng_state()) if dist_info else None
-        if writer_rank:
-            save_checkpoint(path, finished, model, opts, scheds, history, config, rng_by_rank,
-                            segments + [segment], data, within=within_next.state() if within_next else None)
-            if within_next is None:
-                partial_file(checkpoint_dir).unlink(missing_ok=True)
-            atomic_write_json(out_dir / "train_log.json", {"epoch_losses": history, "segments": segments + [segment]})
-        distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
-
-    def save_partial(epoch: int, so_far: "EpochProgress") -> None:
-        save(partial_file(checkpoint_dir), epoch - 1, this_call(epoch, so_far.segment_end("stop_batch")), so_far)
-
+    session.started = time.perf_counter()  # the segment's seconds: batches, steps and checkpoints
     try:
         for epoch in range(start_epoch, cfg.epochs + 1):
             resumed = within if epoch == start_epoch else None
             epoch_batches = _epoch_batches(batches, epoch, resumed.batches if resumed else 0)
             history.append(_train_epoch(model, epoch_batches, opts, scheds, cfg, device, replicas, log,
-                                        progress and writer_rank, f"epoch {epoch}",
+                                        progress and session.writer_rank, f"epoch {epoch}",
                                         resumed or EpochProgress(), partial_every,
-                                        lambda so_far, epoch=epoch: save_partial(epoch, so_far)))
-            last, segment = epoch_file(checkpoint_dir, epoch), this_call(epoch)
-            save(last, epoch, segment)
+                                        lambda so_far, epoch=epoch: session.save_partial(epoch, so_far)))
+            last, segment = epoch_file(checkpoint_dir, epoch), session.segment(epoch)
+            session.save(last, epoch, segment)
     finally:  # the steps logged so far reach the event file, also when training fails
         if log is not None:
             log.close()
     if start_epoch <= cfg.epochs:
         segments.append(segment)
     return TrainResult(epoch_losses=history, last_checkpoint=last, segments=segments)
+
+
+@dataclass
+class _Session:
+    """What one call of ``train`` writes as it goes: its training segment (from
+    ``first`` on, with the wall-clock seconds and ``provenance``) and the
+    checkpoints and training log, on rank 0."""
+
+    model: Trajectron
+    opts: dict
+    scheds: dict
+    history: list[dict[str, float]]  # the epoch losses so far (appended to by the loop)
+    segments: list[dict]  # the earlier calls' segments
+    config: dict
+    data: dict | None
+    out_dir: Path
+    checkpoint_dir: Path
+    dist_info: object  # distributed.current(): None outside torchrun
+    provenance: dict | None
+    first: dict  # where this call starts: within its first epoch when it resumes a partial checkpoint
+    started: float = field(default_factory=time.perf_counter)
+
+    @property
+    def writer_rank(self) -> bool:
+        return self.dist_info is None or self.dist_info.rank == 0
+
+    def segment(self, epoch: int, stopped: dict | None = None) -> dict:
+        """This call's segment up to now, with its wall-clock seconds (batches built, steps taken, partial
+        checkpoints saved); ``stopped``: it is within ``epoch``, after that many of its batches."""
+        return {**self.first, "last_epoch": epoch, **(stopped or {}),
+                "train_seconds": round(time.perf_counter() - self.started, 3), **(self.provenance or {})}
+
+    def save(self, path: Path, finished: int, segment: dict, within_next: "EpochProgress | None" = None) -> None:
+        """The checkpoint of ``finished`` epochs (with ``within_next``: the
+        partial one, that far into the next) and the training log, on rank 0;
+        an epoch's file replaces the partial checkpoint. Every rank waits for it."""
+        rng_by_rank = distributed.gather_objects(rng_state()) if self.dist_info else None
+        if self.writer_rank:
+            save_checkpoint(path, finished, self.model, self.opts, self.scheds, self.history, self.config,
+                            rng_by_rank, self.segments + [segment], self.data,
+                            within=within_next.state() if within_next else None)
+            if within_next is None:
+                partial_file(self.checkpoint_dir).unlink(missing_ok=True)
+            atomic_write_json(self.out_dir / "train_log.json",
+                              {"epoch_losses": self.history, "segments": self.segments + [segment]})
+        distributed.barrier()  # the checkpoint exists for every rank before the next epoch or a resume
+
+    def save_partial(self, epoch: int, so_far: "EpochProgress") -> None:
+        self.save(partial_file(self.checkpoint_dir), epoch - 1,
+                  self.segment(epoch, so_far.segment_end("stop_batch")), so_far)
 
 
 @dataclass
