@@ -357,3 +357,14 @@ def test_interim_evaluates_any_kept_epoch_and_refuses_one_not_kept(dataroot, tmp
         assert cli.main(["interim", str(out), "--epochs", *epochs]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0]
+
+
+def test_node_types_trains_and_evaluates_only_those(dataroot, tmp_path, monkeypatch):
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--node-types", "PEDESTRIAN",
+                     "--epochs", "1", "--kde-samples", "10", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["by_node_type"]) == {"PEDESTRIAN"}
+    assert [set(losses) for losses in metrics["epoch_losses"]] == [{"PEDESTRIAN"}]
+    assert json.loads((out / "config.json").read_text())["experiment"]["node_types"] == ["PEDESTRIAN"]

@@ -55,6 +55,11 @@ def register(subparsers) -> None:
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
     parser.add_argument("--no-frequency-multiplier", action="store_true",
                         help="do not repeat curvy vehicle tracks (Trajectron++ node_freq_mult_train)")
+    parser.add_argument("--node-types", nargs="+", default=list(default["node_types"]),
+                        choices=default["node_types"], metavar="TYPE",
+                        help="train and evaluate only these agent types (default: all). Each type has a model "
+                             "of its own and batches of its own, so a type alone trains as it does beside the "
+                             "others, on other random draws")
     parser.add_argument("--train-stride", type=int, default=default["train_stride"],
                         help="train on the examples of every k-th timestep (default 1: all)")
     parser.add_argument("--eval-stride", type=int, default=default["eval_stride"],
@@ -114,6 +119,7 @@ def run_config(args: argparse.Namespace):
         eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
         augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
         train_stride=args.train_stride, eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode,
+        node_types=tuple(dict.fromkeys(args.node_types)),
         model=dataclasses.replace(ModelConfig.int_ee_me(), loss_normalisation=args.loss_normalisation))
     source = DataSource(os.path.abspath(args.dataroot) if args.dataroot else None, args.version,
                         train_split=args.train_split, test_split=args.test_split)
