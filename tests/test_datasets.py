@@ -73,14 +73,16 @@ def test_collect_results_names_the_folder(tmp_path: Path):
 def test_fingerprint_changes_when_a_table_changes(tmp_path: Path):
     import os
 
+    from riskpred.data.nuscenes import dataroot_fingerprint as nuscenes_fingerprint
+
     (tmp_path / "v-x").mkdir()
     table = tmp_path / "v-x" / "scene.json"
     table.write_text("[]")
-    before = datasets.dataroot_fingerprint(tmp_path, "v-x")
-    assert before == datasets.dataroot_fingerprint(tmp_path, "v-x")
+    before = nuscenes_fingerprint(tmp_path, "v-x")
+    assert before == nuscenes_fingerprint(tmp_path, "v-x")
     table.write_text("[{}]")
     os.utime(table, ns=(1, 2))
-    assert datasets.dataroot_fingerprint(tmp_path, "v-x") != before
+    assert nuscenes_fingerprint(tmp_path, "v-x") != before
 
 
 def test_map_extents_are_cached_by_the_map_files_bytes(tmp_path: Path, monkeypatch, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from riskpred.data.cache import write_scene_set
 from riskpred.data.config import eth_ucy_config, nuscenes_config
@@ -31,20 +32,17 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.eth_ucy:
-        from riskpred.data.eth_ucy import load_eth_ucy
+        from riskpred.data.eth_ucy import EthUcyReader
 
-        config = eth_ucy_config(derivative=args.derivative)
-        data_class = "train" if args.scenes == "all" else args.scenes
-        scenes, report = load_eth_ucy(args.dataroot, args.eth_ucy, data_class, config)
-        source = {"dataset": "eth_ucy", "root": str(args.dataroot), "split": args.eth_ucy, "class": data_class}
+        reader, config = EthUcyReader(Path(args.dataroot), args.eth_ucy), eth_ucy_config(derivative=args.derivative)
+        split = "train" if args.scenes == "all" else args.scenes
     else:
-        from riskpred.data.nuscenes import load_nuscenes
+        from riskpred.data.nuscenes import NuScenesReader
 
-        config = nuscenes_config(derivative=args.derivative)
-        scenes, report = load_nuscenes(args.dataroot, args.version, args.scenes, config,
-                                       with_maps=not args.no_maps, progress=not args.quiet)
-        source = {"dataset": "nuscenes", "dataroot": str(args.dataroot), "version": args.version,
-                  "scenes": args.scenes}
+        reader = NuScenesReader(Path(args.dataroot), args.version, with_maps=not args.no_maps)
+        config, split = nuscenes_config(derivative=args.derivative), args.scenes
+    scenes, report = reader.read(split, config, progress=not args.quiet)
+    source = reader.source(split)
     if not scenes:
         raise ValueError(f"{args.dataroot}: no usable scene for --scenes {args.scenes} (dropped: {report['dropped']})")
     out = write_scene_set(args.out, scenes, report, config, source)

@@ -8,6 +8,7 @@ names are ``<split>_<class>`` as the original (several files may share one).
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -77,3 +78,37 @@ def load_eth_ucy(root: str | Path, split: str, data_class: str, config: Optional
     counts: Counter = Counter()
     scenes = [s for s in (read_eth_ucy_file(p, f"{split}_{data_class}", config, counts) for p in files) if s]
     return scenes, scene_report(scenes, counts)
+
+
+@dataclass(frozen=True)
+class EthUcyReader:
+    """One leave-one-out ``scene`` (eth, hotel, univ, zara1, zara2) of the
+    Trajectron++ ETH/UCY layout under ``root`` as a ``data.reader.SceneReader``:
+    its data classes (train, val, test) are the splits."""
+
+    root: Path
+    scene: str
+
+    def __post_init__(self) -> None:
+        if self.scene not in SPLITS:
+            raise ValueError(f"ETH/UCY split {self.scene!r}; expected one of {SPLITS}")
+
+    def splits(self) -> tuple[dict[str, list[str]], str]:
+        folder = Path(self.root) / self.scene
+        return ({data_class: [f"{self.scene}_{data_class}"] * len(list((folder / data_class).glob("*.txt")))
+                 for data_class in DATA_CLASSES}, str(folder))
+
+    def scene_names(self) -> list[str]:
+        return [name for names in self.splits()[0].values() for name in names]
+
+    def location(self) -> str:
+        return str(Path(self.root) / self.scene)
+
+    def default_splits(self) -> tuple[str, str]:
+        return "train", "test"
+
+    def source(self, split: str) -> dict:
+        return {"dataset": "eth_ucy", "root": str(self.root), "split": self.scene, "class": split}
+
+    def read(self, split: str, config: DataConfig, progress: bool = False) -> tuple[list[SceneArrays], dict]:
+        return load_eth_ucy(self.root, self.scene, split, config)

@@ -11,6 +11,7 @@ import io
 import json
 import re
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -174,6 +175,49 @@ def scene_names(dataroot: str | Path, version: str) -> list[str]:
         return [record["name"] for record in json.loads(path.read_text())]
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: not a readable scene table ({type(error).__name__}: {error})") from None
+
+
+@dataclass(frozen=True)
+class NuScenesReader:
+    """A nuScenes-format ``dataroot`` and ``version`` as a ``data.reader.SceneReader``."""
+
+    dataroot: Path
+    version: str
+    with_maps: bool = True
+
+    def splits(self) -> tuple[dict[str, list[str]], str]:
+        return split_lists(self.dataroot, self.version)
+
+    def scene_names(self) -> list[str]:
+        return scene_names(self.dataroot, self.version)
+
+    def location(self) -> str:
+        return str(Path(self.dataroot) / self.version)
+
+    def default_splits(self) -> tuple[str, str]:
+        """The official train split trains and the official val split tests, as
+        in the paper (mini_train / mini_val for v1.0-mini); a custom
+        ``splits.json`` tests on its ``test`` split if it has one, else ``val``."""
+        if self.version == "v1.0-mini":
+            return "mini_train", "mini_val"
+        if self.version == "v1.0-trainval":
+            return "train", "val"
+        splits_file = Path(self.dataroot) / self.version / "splits.json"
+        if not splits_file.is_file():
+            raise FileNotFoundError(f"{splits_file}: a custom version needs splits.json with 'train' and 'test' "
+                                    "or 'val'")
+        splits = json.loads(splits_file.read_text())
+        if "train" not in splits:
+            raise ValueError(f"{splits_file}: no 'train' split; found {sorted(splits)}")
+        return "train", ("test" if "test" in splits else "val")
+
+    def source(self, split: str) -> dict:
+        return {"dataset": "nuscenes", "dataroot": str(self.dataroot), "version": self.version, "scenes": split,
+                "files": dataroot_fingerprint(self.dataroot, self.version)}
+
+    def read(self, split: str, config: DataConfig, progress: bool = False) -> tuple[list[SceneArrays], dict]:
+        return load_nuscenes(self.dataroot, self.version, split, config, with_maps=self.with_maps,
+                             progress=progress)
 
 
 def _yaw(rotation: np.ndarray) -> np.ndarray:

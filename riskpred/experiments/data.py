@@ -17,9 +17,9 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from riskpred.data.cache import cached_scene_set
 from riskpred.data.config import DataConfig, nuscenes_config
-from riskpred.data.nuscenes import dataroot_fingerprint
+from riskpred.data.nuscenes import NuScenesReader
+from riskpred.data.reader import SceneReader, cached_split
 from riskpred.data.scenes import SceneArrays
 from riskpred.experiments.config import DataSource
 from riskpred.risk import HeatmapConfig, RiskHeatmap, build_heatmap, location_weights
@@ -46,50 +46,28 @@ def dataset_location(dataroot: str | None, version: str, seed: int = 0) -> tuple
 
 def load_scenes(dataroot: Path, version: str, split: str, config: DataConfig | None = None,
                 cache_root: Path | None = None, progress: bool = False) -> tuple[list[SceneArrays], dict]:
-    """Scene arrays of one split (cached, keyed by the preprocessing config
-    and the source) and the report of what was loaded and dropped. No
-    progress bar by default: a notebook's output must not depend on whether
-    the cache was already there."""
-    from riskpred.data.nuscenes import load_nuscenes
-
-    config = config or nuscenes_config()
-    source = {"dataset": "nuscenes", "dataroot": str(dataroot), "version": version, "scenes": split,
-              "files": dataroot_fingerprint(dataroot, version)}
-    scenes, report, _ = cached_scene_set(
-        cache_root or paths.cache_dir() / "scenes", config, source,
-        lambda: load_nuscenes(dataroot, version, split, config, progress=progress),
-    )
-    return scenes, report
+    """Scene arrays of one split of a nuScenes-format dataroot (cached, keyed by
+    the preprocessing config and the source: ``data.reader.cached_split``) and
+    the report of what was loaded and dropped. No progress bar by default: a
+    notebook's output must not depend on whether the cache was already there."""
+    return cached_split(NuScenesReader(Path(dataroot), version), split, config or nuscenes_config(),
+                        cache_root or paths.cache_dir() / "scenes", progress=progress)
 
 
 def experiment_splits(dataroot: Path, version: str) -> tuple[str, str]:
-    """(train split, test split). nuScenes: the official train split trains and
-    the official val split is the test set, as in the paper (mini_train /
-    mini_val for v1.0-mini); a custom ``splits.json`` uses its ``test`` split
-    if it has one, else ``val``."""
-    if version == "v1.0-mini":
-        return "mini_train", "mini_val"
-    if version == "v1.0-trainval":
-        return "train", "val"
-    splits_file = Path(dataroot) / version / "splits.json"
-    if not splits_file.is_file():
-        raise FileNotFoundError(f"{splits_file}: a custom version needs splits.json with 'train' and 'test' or 'val'")
-    splits = json.loads(splits_file.read_text())
-    if "train" not in splits:
-        raise ValueError(f"{splits_file}: no 'train' split; found {sorted(splits)}")
-    return "train", ("test" if "test" in splits else "val")
+    """(train split, test split) of a nuScenes-format dataroot when none is
+    named (``NuScenesReader.default_splits``)."""
+    return NuScenesReader(Path(dataroot), version).default_splits()
 
 
-def check_splits(dataroot: Path, version: str, splits: Mapping[str, str]) -> None:
-    """Refuse a split none of whose scenes is in the dataroot (a run on it
+def check_splits(reader: SceneReader, splits: Mapping[str, str]) -> None:
+    """Refuse a split none of whose scenes is in the dataset (a run on it
     would train or evaluate on nothing), in one line: which split, how many of
-    its scenes are missing, which scenes the dataroot has and which splits of
+    its scenes are missing, which scenes the dataset has and which splits of
     the same lists have some of them. ``splits`` maps the option that chose
     each split (e.g. ``--test-split``) to the split's name."""
-    from riskpred.data.nuscenes import scene_names, split_lists
-
-    lists, source = split_lists(dataroot, version)
-    present = set(scene_names(dataroot, version))
+    lists, source = reader.splits()
+    present = set(reader.scene_names())
     for option, split in splits.items():
         if split == "all":
             continue
@@ -101,18 +79,20 @@ def check_splits(dataroot: Path, version: str, splits: Mapping[str, str]) -> Non
                    else f"{source} lists no scene for it")
         usable = sorted(name for name, names in lists.items() if present & set(names))
         instead = f" ({', '.join(usable)})" if usable else ""
-        raise ValueError(f"{option} {split}: {missing}; {Path(dataroot) / version} has {len(present)} scene(s) "
+        raise ValueError(f"{option} {split}: {missing}; {reader.location()} has {len(present)} scene(s) "
                          f"({_first_names(present)}); pass {option} with a split that has some of them{instead}")
 
 
 def checked_splits(dataroot: Path, version: str, train_split: str | None = None,
                    test_split: str | None = None) -> tuple[str, str]:
-    """(train split, test split): the ones given, the others ``experiment_splits``'
-    defaults, each with scenes in the dataroot (``check_splits``, one line otherwise)."""
+    """(train split, test split) of a nuScenes-format dataroot: the ones given,
+    the others the reader's defaults, each with scenes in the dataroot
+    (``check_splits``, one line otherwise)."""
+    reader = NuScenesReader(Path(dataroot), version)
     if train_split is None or test_split is None:
-        default_train, default_test = experiment_splits(dataroot, version)
+        default_train, default_test = reader.default_splits()
         train_split, test_split = train_split or default_train, test_split or default_test
-    check_splits(dataroot, version, {"--train-split": train_split, "--test-split": test_split})
+    check_splits(reader, {"--train-split": train_split, "--test-split": test_split})
     return train_split, test_split
 
 

@@ -34,7 +34,7 @@ import pandas as pd
 import torch
 
 from riskpred.data.config import DataConfig
-from riskpred.data.eth_ucy import load_eth_ucy
+from riskpred.data.eth_ucy import EthUcyReader
 from riskpred.data.examples import ExampleBuilder
 from riskpred.experiments.config import EthUcyEvalConfig, EthUcyRunConfig
 from riskpred.experiments.eth_ucy_eval import evaluate_eth_ucy, published_eth_ucy_table, require_eth_ucy_model
@@ -78,7 +78,7 @@ def train_eth_ucy(cfg: EthUcyRunConfig, out_dir: Path, root: Path | str | None =
     of the data."""
     root = Path(root) if root else paths.shared_data() / "eth_ucy"
     data_config = cfg.data_config()
-    scenes, report = load_eth_ucy(root, cfg.scene, "train", data_config)
+    scenes, report = EthUcyReader(root, cfg.scene).read("train", data_config)
     builder = ExampleBuilder(scenes, "PEDESTRIAN", data_config)
     report = {**report, "train_examples": len(builder.index())}
     torch.manual_seed(cfg.seed)
