@@ -64,7 +64,10 @@ def worker(node_type: str, threads: int, batches: int, work: str = "train") -> d
     from riskpred.training.loop import make_optimizers, train_step
 
     torch.set_num_threads(threads)
-    data = load_experiment_data()
+    try:
+        data = load_experiment_data()  # the sample city
+    except TypeError:  # a --before commit whose entry point takes the dataroot and version
+        data = load_experiment_data(None, "v1.0-sumo")
     data_config = nuscenes_config()
     cfg = ExperimentConfig(node_types=(node_type,), **({"prefetch_batches": 0} if work == "build" else {}))
     builders = {node_type: ExampleBuilder(data.train_scenes, node_type, data_config)}
