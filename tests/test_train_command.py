@@ -368,3 +368,18 @@ def test_node_types_trains_and_evaluates_only_those(dataroot, tmp_path, monkeypa
     assert set(metrics["by_node_type"]) == {"PEDESTRIAN"}
     assert [set(losses) for losses in metrics["epoch_losses"]] == [{"PEDESTRIAN"}]
     assert json.loads((out / "config.json").read_text())["experiment"]["node_types"] == ["PEDESTRIAN"]
+
+
+def test_evaluate_nuscenes_node_types_evaluates_only_those(dataroot, tmp_path, monkeypatch):
+    monkeypatch.setenv("RISKPRED_CACHE", str(tmp_path / "cache"))
+    run, out = tmp_path / "run", tmp_path / "evaluated"
+    assert cli.main(["train", "--dataroot", str(dataroot), "--version", VERSION, "--epochs", "1",
+                     "--kde-samples", "10", "--out", str(run)]) == 0
+    assert cli.main(["evaluate-nuscenes", "--model", str(run), "--dataroot", str(dataroot), "--version", VERSION,
+                     "--node-types", "PEDESTRIAN", "--kde-samples", "10", "--out", str(out)]) == 0
+    trained = json.loads((run / "metrics.json").read_text())["by_node_type"]
+    evaluated = json.loads((out / "metrics.json").read_text())["by_node_type"]
+    assert set(evaluated) == {"PEDESTRIAN"}
+    for horizon, measures in evaluated["PEDESTRIAN"].items():  # the sampled draws start at this type instead
+        most_likely = {k: measures[k] for k in ("ade_ml", "fde_ml")}
+        assert most_likely == {k: trained["PEDESTRIAN"][horizon][k] for k in ("ade_ml", "fde_ml")}

@@ -39,6 +39,10 @@ def register(subparsers) -> None:
     parser.add_argument("--eval-stride", type=int, default=default["eval_stride"],
                         help="evaluate the test examples of every k-th timestep (1: all)")
     parser.add_argument("--most-likely-mode", default=default["most_likely_mode"], choices=MOST_LIKELY_MODES)
+    parser.add_argument("--node-types", nargs="+", default=list(default["node_types"]),
+                        choices=default["node_types"], metavar="TYPE",
+                        help="evaluate only these agent types (default: all): the most-likely errors are those of a "
+                             "whole evaluation, the sampled ones come from other random draws")
     parser.add_argument("--device", default=default["device"], help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--portable-numerics", action="store_true",
                         help="pin the CPU kernels to AVX2 (riskpred.runtime.numerics), as the study's runs evaluate")
@@ -63,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
                         train_split=args.train_split, test_split=args.test_split)
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, kde_samples=args.kde_samples,
                            eval_batch_size=args.eval_batch_size, eval_stride=args.eval_stride,
-                           most_likely_mode=args.most_likely_mode, device=args.device)
+                           most_likely_mode=args.most_likely_mode, device=args.device,
+                           node_types=tuple(dict.fromkeys(args.node_types)))
     metrics = evaluate_checkpoint(source, Path(args.model), cfg, out)
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(out), "checkpoint": metrics["checkpoint"], "fde_ml_3s": fde3}))
