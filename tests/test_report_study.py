@@ -212,3 +212,10 @@ def test_epoch_records_of_evaluated_runs_are_drawn_with_constant_velocity(tmp_pa
     assert [line.get_label() for line in lines] == ["baseline, seed 2", "location_risk, seed 0"]
     assert lines[0].get_ydata().tolist() == [5.0, 4.5] and ax.get_ylabel() == "most-likely FDE @3 s (m)"
     assert len(ax.get_lines()) == 4  # and each run's constant velocity
+
+
+def test_a_study_no_run_of_which_started_says_so(tmp_path):
+    status = study_status(tmp_path)
+    assert study_summary(status, "s").startswith("The study in `s`: none of its 12 runs has started.")
+    _run(tmp_path, "baseline", 0, 1, seconds=60.0)
+    assert "0 of 12 runs evaluated, 1 of 144 epochs trained" in study_summary(study_status(tmp_path), "s")

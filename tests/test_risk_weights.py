@@ -97,3 +97,9 @@ def test_risk_package_does_not_import_the_data_adapters():
     code = "import sys, riskpred.risk; print(sorted(m for m in sys.modules if m.startswith('riskpred.data')))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_location_weights_read_a_tensor_of_positions_as_its_array():
+    maps, names = two_maps(), ["north", "south"]
+    pos = np.array([[9.0, 9.0], [101.0, 119.0]])
+    np.testing.assert_array_equal(location_weights(names, torch.tensor(pos), maps), location_weights(names, pos, maps))

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from riskpred.runtime.devices import check_device
 
-__all__ = ["add_device_arguments", "add_tensorboard_argument", "apply_threads", "check_device",
-           "check_tensorboard", "dataclass_defaults"]
+__all__ = ["add_device_arguments", "add_node_types_argument", "add_tensorboard_argument", "apply_threads",
+           "check_device", "check_tensorboard", "data_source", "dataclass_defaults", "node_types"]
 
 
 def dataclass_defaults(cls) -> dict:
@@ -19,6 +19,29 @@ def add_device_arguments(parser) -> None:
     """``--device`` (a torch device) and ``--threads`` (torch CPU threads)."""
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+
+
+def add_node_types_argument(parser, all_types: tuple[str, ...], what: str) -> None:
+    """``--node-types TYPE [TYPE ...]``: only these agent types (default ``all_types``); ``what`` ends the help."""
+    parser.add_argument("--node-types", nargs="+", default=list(all_types), choices=all_types, metavar="TYPE",
+                        help=f"only these agent types (default: all): {what}")
+
+
+def node_types(args) -> tuple[str, ...]:
+    """``--node-types`` in the order given, each once."""
+    return tuple(dict.fromkeys(args.node_types))
+
+
+def data_source(args):
+    """The ``experiments.config.DataSource`` of ``--dataroot`` (read from the
+    working directory, as ``--out`` is; none: the sample city), ``--version``,
+    ``--train-split`` and ``--test-split``."""
+    import os
+
+    from riskpred.experiments.config import DataSource
+
+    return DataSource(os.path.abspath(args.dataroot) if args.dataroot else None, args.version,
+                      train_split=args.train_split, test_split=args.test_split)
 
 
 def apply_threads(threads: int) -> None:

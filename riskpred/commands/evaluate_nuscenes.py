@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
-from riskpred.commands import check_device, dataclass_defaults
+from riskpred.commands import add_node_types_argument, check_device, data_source, dataclass_defaults, node_types
 from riskpred.runtime.numerics import pin_portable_numerics
 
 
@@ -39,10 +38,8 @@ def register(subparsers) -> None:
     parser.add_argument("--eval-stride", type=int, default=default["eval_stride"],
                         help="evaluate the test examples of every k-th timestep (1: all)")
     parser.add_argument("--most-likely-mode", default=default["most_likely_mode"], choices=MOST_LIKELY_MODES)
-    parser.add_argument("--node-types", nargs="+", default=list(default["node_types"]),
-                        choices=default["node_types"], metavar="TYPE",
-                        help="evaluate only these agent types (default: all): the most-likely errors are those of a "
-                             "whole evaluation, the sampled ones come from other random draws")
+    add_node_types_argument(parser, default["node_types"], "their most-likely errors are those of a whole "
+                            "evaluation, the sampled ones come from other random draws")
     parser.add_argument("--device", default=default["device"], help="torch device: cpu, cuda, cuda:1 ...")
     parser.add_argument("--portable-numerics", action="store_true",
                         help="pin the CPU kernels to AVX2 (riskpred.runtime.numerics), as the study's runs evaluate")
@@ -53,7 +50,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.portable_numerics:  # before torch computes anything in this process
         pin_portable_numerics()
-    from riskpred.experiments.config import DataSource, ExperimentConfig
+    from riskpred.experiments.config import ExperimentConfig
     from riskpred.experiments.study import evaluate_checkpoint
 
     check_device(args.device)
@@ -63,13 +60,11 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
-    source = DataSource(os.path.abspath(args.dataroot) if args.dataroot else None, args.version,
-                        train_split=args.train_split, test_split=args.test_split)
     cfg = ExperimentConfig(scheme=args.scheme, seed=args.seed, kde_samples=args.kde_samples,
                            eval_batch_size=args.eval_batch_size, eval_stride=args.eval_stride,
                            most_likely_mode=args.most_likely_mode, device=args.device,
-                           node_types=tuple(dict.fromkeys(args.node_types)))
-    metrics = evaluate_checkpoint(source, Path(args.model), cfg, out)
+                           node_types=node_types(args))
+    metrics = evaluate_checkpoint(data_source(args), Path(args.model), cfg, out)
     fde3 = {nt: round(m["3s"]["fde_ml"], 3) for nt, m in metrics["by_node_type"].items() if "3s" in m}
     print(json.dumps({"out": str(out), "checkpoint": metrics["checkpoint"], "fde_ml_3s": fde3}))
     return 0

@@ -13,7 +13,15 @@ import os
 import shutil
 from pathlib import Path
 
-from riskpred.commands import add_tensorboard_argument, check_device, check_tensorboard, dataclass_defaults
+from riskpred.commands import (
+    add_node_types_argument,
+    add_tensorboard_argument,
+    check_device,
+    check_tensorboard,
+    data_source,
+    dataclass_defaults,
+    node_types,
+)
 from riskpred.runtime.numerics import pin_portable_numerics
 from riskpred.runtime.run_lock import exclusive_run
 
@@ -55,11 +63,8 @@ def register(subparsers) -> None:
     parser.add_argument("--no-augment", action="store_true", help="no rotation augmentation")
     parser.add_argument("--no-frequency-multiplier", action="store_true",
                         help="do not repeat curvy vehicle tracks (Trajectron++ node_freq_mult_train)")
-    parser.add_argument("--node-types", nargs="+", default=list(default["node_types"]),
-                        choices=default["node_types"], metavar="TYPE",
-                        help="train and evaluate only these agent types (default: all). Each type has a model "
-                             "of its own and batches of its own, so a type alone trains as it does beside the "
-                             "others, on other random draws")
+    add_node_types_argument(parser, default["node_types"], "each type has a model and batches of its own, so a "
+                            "type alone trains as it does beside the others, on other random draws")
     parser.add_argument("--train-stride", type=int, default=default["train_stride"],
                         help="train on the examples of every k-th timestep (default 1: all)")
     parser.add_argument("--eval-stride", type=int, default=default["eval_stride"],
@@ -109,9 +114,8 @@ def check_arguments(args: argparse.Namespace) -> None:
 def run_config(args: argparse.Namespace):
     """The ``RunConfig`` of parsed ``riskpred train`` arguments, built once and
     passed whole (also read back from a run's recorded command line by
-    ``riskpred interim``). A relative ``--dataroot`` is read from the working
-    directory, as ``--out`` and ``riskpred preprocess`` read theirs."""
-    from riskpred.experiments.config import DataSource, ExperimentConfig, RunConfig
+    ``riskpred interim``)."""
+    from riskpred.experiments.config import ExperimentConfig, RunConfig
     from riskpred.model.config import ModelConfig
 
     experiment = ExperimentConfig(
@@ -119,12 +123,10 @@ def run_config(args: argparse.Namespace):
         eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
         augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
         train_stride=args.train_stride, eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode,
-        node_types=tuple(dict.fromkeys(args.node_types)),
+        node_types=node_types(args),
         model=dataclasses.replace(ModelConfig.int_ee_me(), loss_normalisation=args.loss_normalisation))
-    source = DataSource(os.path.abspath(args.dataroot) if args.dataroot else None, args.version,
-                        train_split=args.train_split, test_split=args.test_split)
-    return RunConfig(experiment, Path(args.out), source, fresh=args.fresh, checkpoint_every=args.checkpoint_every,
-                     tensorboard=args.tensorboard)
+    return RunConfig(experiment, Path(args.out), data_source(args), fresh=args.fresh,
+                     checkpoint_every=args.checkpoint_every, tensorboard=args.tensorboard)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -94,7 +94,7 @@ class EthUcyReader:
             raise ValueError(f"ETH/UCY split {self.scene!r}; expected one of {SPLITS}")
 
     def splits(self) -> tuple[dict[str, list[str]], str]:
-        folder = Path(self.root) / self.scene
+        folder = Path(self.location())
         return ({data_class: [f"{self.scene}_{data_class}"] * len(list((folder / data_class).glob("*.txt")))
                  for data_class in DATA_CLASSES}, str(folder))
 

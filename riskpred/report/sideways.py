@@ -52,7 +52,7 @@ def sideways_examples(scenes: Sequence[SceneArrays], examples: pd.DataFrame,
         before = np.concatenate([np.zeros((len(jumps), 1), int), np.cumsum(jumps, axis=1)], axis=1)  # [A, T]
         agent = {a: k for k, a in enumerate(scene.agent_id)}
         part = examples.iloc[rows]
-        k = np.array([agent[a] for a in part["agent"]])
+        k = part["agent"].map(agent).to_numpy(int)
         t = part["t"].to_numpy(int)
         lo, hi = np.maximum(t - history_steps, 0), np.minimum(t + future_steps, jumps.shape[1])
         out[rows] = before[k, hi] > before[k, np.minimum(lo, hi)]

@@ -3,9 +3,10 @@
 A scheme is a product of per-example factors. Each factor says what it reads
 of an example beyond its node type (``needs``: ``"location"``, the example's
 map name and raw position and the heatmaps; ``"stationary"``, whether its
-history stands still; None, nothing more) and gives a weight per example. The paper's four schemes are
-``PAPER_SCHEMES``, in the order of its tables; ``register_scheme`` adds
-another, which ``riskpred train`` and the study then accept by its name.
+history stands still; None, nothing more) and gives a weight per example.
+The paper's four schemes are ``PAPER_SCHEMES``, in the order of its tables;
+``register_scheme`` adds another, which ``riskpred train`` then accepts by
+its name.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
+import torch
 
 from riskpred.risk.heatmap import RiskHeatmap
 
@@ -60,10 +62,20 @@ class Scheme:
         return any(factor.needs == need for factor in self.factors)
 
 
+def as_numpy(values, name: str, dtype) -> np.ndarray:
+    """``values`` over a batch (a tensor on any device, or array-like) as a NumPy array of ``dtype``."""
+    if isinstance(values, torch.Tensor):
+        values = values.detach().cpu().numpy()
+    out = np.asarray(values, dtype=dtype)
+    if out.ndim == 0:
+        raise ValueError(f"example_weights: {name} must be an array over the batch, got a scalar")
+    return out
+
+
 def location_weights(map_names_per_example: Sequence[str], pos_raw, heatmaps: Mapping[str, RiskHeatmap],
                      outside: float = 1.0) -> np.ndarray:
     """Heatmap weight [B] at ``pos_raw`` [B, 2] (metres, global) on each example's map, by name."""
-    pos = np.asarray(pos_raw, dtype=np.float64)
+    pos = as_numpy(pos_raw, "pos_raw", np.float64)
     names = np.asarray(map_names_per_example, dtype=str)
     if pos.ndim != 2 or pos.shape[1] != 2 or names.shape != (pos.shape[0],):
         raise ValueError(f"location_weights: expected pos_raw [B, 2] and B map names, got {pos.shape} "

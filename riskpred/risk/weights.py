@@ -11,19 +11,10 @@ import numpy as np
 import torch
 
 from riskpred.risk.heatmap import RiskHeatmap
-from riskpred.risk.schemes import Scheme, WeightInputs, parse_scheme
+from riskpred.risk.schemes import Scheme, WeightInputs, as_numpy, parse_scheme
 
 if TYPE_CHECKING:
     from riskpred.data.batch import Batch
-
-
-def _as_numpy(values, name: str, dtype) -> np.ndarray:
-    if isinstance(values, torch.Tensor):
-        values = values.detach().cpu().numpy()
-    out = np.asarray(values, dtype=dtype)
-    if out.ndim == 0:
-        raise ValueError(f"example_weights: {name} must be an array over the batch, got a scalar")
-    return out
 
 
 def example_weights(scheme: Scheme | str, node_type: str | Sequence[str],
@@ -46,11 +37,11 @@ def example_weights(scheme: Scheme | str, node_type: str | Sequence[str],
     if scheme.uses("location"):
         if pos_raw is None or map_names_per_example is None or heatmaps is None:
             raise ValueError(f"example_weights: scheme {scheme.name} needs pos_raw, map names and heatmaps")
-        pos = _as_numpy(pos_raw, "pos_raw", np.float64)
+        pos = as_numpy(pos_raw, "pos_raw", np.float64)
     if scheme.uses("stationary"):
         if stationary_hist is None:
             raise ValueError(f"example_weights: scheme {scheme.name} needs stationary_hist")
-        stationary = _as_numpy(stationary_hist, "stationary_hist", bool)
+        stationary = as_numpy(stationary_hist, "stationary_hist", bool)
         if stationary.shape != (size,):
             raise ValueError(f"example_weights: stationary_hist must have shape [{size}], got {stationary.shape}")
     inputs = WeightInputs(np.broadcast_to(np.asarray(node_type, dtype=str), (size,)),

@@ -160,25 +160,26 @@ def train(
     found = resume_point(checkpoint_dir, device, cfg.epochs) if resume else None
     history, segments, start_epoch, within = _restore(found, model, opts, scheds, cfg, config, data, dist_info)
     replicas = distributed.wrap_node_models(model, device) if dist_info else None
-    first = {"first_epoch": start_epoch, **(within.segment_end("start_batch") if within else {})}
-    session = _Session(model, opts, scheds, history, segments, config, data, out_dir, checkpoint_dir, dist_info,
-                       provenance, first)
-    if session.writer_rank:
+    writer_rank = dist_info is None or dist_info.rank == 0
+    if writer_rank:
         atomic_write_json(out_dir / "config.json", config)
     if tensorboard_dir is None and cfg.tensorboard:
         tensorboard_dir = out_dir / "tensorboard"
     log = None  # opened only where there are steps to log: a finished run resumed adds no event file
-    if tensorboard_dir is not None and session.writer_rank and start_epoch <= cfg.epochs:
+    if tensorboard_dir is not None and writer_rank and start_epoch <= cfg.epochs:
         log = ScalarLog.open(tensorboard_dir, model)
     last = found[0] if found else None
     model.train()
-    session.started = time.perf_counter()  # the segment's seconds: batches, steps and checkpoints
+    # where this call starts (within its first epoch when it resumes a partial checkpoint), from now
+    first = {"first_epoch": start_epoch, **(within.segment_end("start_batch") if within else {})}
+    session = _Session(model, opts, scheds, history, segments, config, data, out_dir, checkpoint_dir, dist_info,
+                       writer_rank, provenance, first, started=time.perf_counter())
     try:
         for epoch in range(start_epoch, cfg.epochs + 1):
             resumed = within if epoch == start_epoch else None
             epoch_batches = _epoch_batches(batches, epoch, resumed.batches if resumed else 0)
             history.append(_train_epoch(model, epoch_batches, opts, scheds, cfg, device, replicas, log,
-                                        progress and session.writer_rank, f"epoch {epoch}",
+                                        progress and writer_rank, f"epoch {epoch}",
                                         resumed or EpochProgress(), partial_every,
                                         lambda so_far, epoch=epoch: session.save_partial(epoch, so_far)))
             last, segment = epoch_file(checkpoint_dir, epoch), session.segment(epoch)
@@ -207,13 +208,10 @@ class _Session:
     out_dir: Path
     checkpoint_dir: Path
     dist_info: object  # distributed.current(): None outside torchrun
+    writer_rank: bool  # this process writes the files (rank 0, or no torchrun)
     provenance: dict | None
     first: dict  # where this call starts: within its first epoch when it resumes a partial checkpoint
-    started: float = field(default_factory=time.perf_counter)
-
-    @property
-    def writer_rank(self) -> bool:
-        return self.dist_info is None or self.dist_info.rank == 0
+    started: float  # time.perf_counter() when its steps began: the segment's seconds count from here
 
     def segment(self, epoch: int, stopped: dict | None = None) -> dict:
         """This call's segment up to now, with its wall-clock seconds (batches built, steps taken, partial
