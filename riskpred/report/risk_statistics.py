@@ -65,8 +65,8 @@ def braking_shares(scenes, examples: pd.DataFrame, edges: tuple[float, float, fl
     """Per vehicle location category (rows L, M, H): of the examples faster than
     MOVING_NOW_MPS now, how many fall below BRAKE_TO_MPS within ``horizon`` future steps
     (columns ``moving``, ``braking``, ``share``). The paper's mechanism in one figure:
-    SUMO's vehicles yield to pedestrians on crossings, so where interactions are frequent
-    (H) more of them stop. ``examples``: ``riskpred.experiments.data.example_metadata`` of the
+    vehicles that yield to pedestrians on crossings stop more often where interactions are
+    frequent (H), if the data has that mechanism. ``examples``: ``riskpred.experiments.data.example_metadata`` of the
     VEHICLE examples of ``scenes``."""
     speeds = _future_speeds(scenes, examples, horizon)
     moving = speeds[:, 0] > MOVING_NOW_MPS

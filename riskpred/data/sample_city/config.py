@@ -121,15 +121,17 @@ class SampleCityConfig:
     ego_stagger_s: float = 15.0  # departure gap between consecutive egos
     step_length_s: float = 0.25  # SUMO integration step; fcd is written at 2 Hz
     # SUMO's --lanechange.duration: a lane change moves the vehicle sideways over this many
-    # seconds, as a real one takes; SUMO's default, 0, jumps a lane width within one step, and the
-    # city keeps it: the seed-0 city built with 3 s fails the braking band of tests/test_sample_city.py
-    # (high-risk locations brake no more than low-risk ones)
-    lane_change_duration_s: float = 0.0
+    # seconds, as a real one takes; SUMO's default, 0, jumps a lane width within one step, which no
+    # real vehicle does (0.5-0.7 % of moving vehicles' 0.5 s steps then move over 1 m sideways)
+    lane_change_duration_s: float = 3.0
     # std (m, per axis) of the noise added to the box centre of every annotation of a vehicle that
     # moves within the scene, as annotated boxes jitter; with SUMO's exact positions (0) a stopped
     # vehicle's future is exactly predictable, its training likelihood reaches the clip and gives
     # the latent no gradient
     annotation_noise_m: float = 0.02
+    # the same for pedestrians that move within the scene: exact boxes let a model trained on them
+    # predict a standing walker's future arbitrarily sharply, which no annotated data allows
+    pedestrian_annotation_noise_m: float = 0.02
     annotation_radius_m: float = 50.0  # agents annotated within this distance of the ego
     moving_speed_mps: float = 0.5  # vehicle.moving above, vehicle.stopped below
     ped_moving_speed_mps: float = 0.2
@@ -176,8 +178,9 @@ class SampleCityConfig:
         for key, value in positive.items():
             if not value > 0:
                 raise ValueError(f"SampleCityConfig.{key}: expected a positive value, got {value!r}")
-        if self.annotation_noise_m < 0:
-            raise ValueError(f"SampleCityConfig.annotation_noise_m: expected >= 0 m, got {self.annotation_noise_m!r}")
+        for key in ("annotation_noise_m", "pedestrian_annotation_noise_m"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"SampleCityConfig.{key}: expected >= 0 m, got {getattr(self, key)!r}")
         if self.lane_change_duration_s < 0:
             raise ValueError(f"SampleCityConfig.lane_change_duration_s: expected >= 0 s, "
                              f"got {self.lane_change_duration_s!r}")

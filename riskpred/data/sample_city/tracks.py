@@ -30,6 +30,7 @@ SAMPLE_SHIFT_M = 5_000.0  # x shift between samples in the overlap search (> any
 # speed factor of the towns) but a SUMO teleport of a vehicle stuck for time-to-teleport
 # seconds: the track ends there and a new instance starts, as an annotator would see a new car.
 TELEPORT_STEP_M = 15.0
+PEDESTRIAN_NOISE_STREAM = 50_000  # added to the build seed: the pedestrians' jitter draws apart from the vehicles'
 
 
 @dataclass
@@ -150,6 +151,22 @@ def _assign_instances(anns: pd.DataFrame) -> pd.DataFrame:
     return anns
 
 
+def _moving_agents(anns: pd.DataFrame, categories, moving_attribute: str) -> np.ndarray:
+    """[len(anns)] True for the annotations of an agent of ``categories`` that carries
+    ``moving_attribute`` at some key frame of its scene."""
+    moves = anns.groupby(["scene", "agent"])["attribute"].transform(lambda a: (a == moving_attribute).any())
+    return (anns["category"].isin(categories) & moves).to_numpy()
+
+
+def _jitter(anns: pd.DataFrame, rows: np.ndarray, std_m: float, seed: int) -> None:
+    """Add N(0, ``std_m``) m per axis to the box centres of ``rows`` (in place), as annotated
+    boxes jitter; nothing when ``std_m`` is 0."""
+    if std_m > 0:
+        noise = np.random.default_rng(seed).normal(0.0, std_m, (int(rows.sum()), 2))
+        anns.loc[rows, "x"] += noise[:, 0]
+        anns.loc[rows, "y"] += noise[:, 1]
+
+
 def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
                     ego_ids: tuple[str, ...], noise_seed: int = 0) -> LocationTracks:
     """Annotate every agent within ``annotation_radius_m`` of the scene's ego at each key frame."""
@@ -163,14 +180,11 @@ def location_tracks(fcd: pd.DataFrame, cfg: SampleCityConfig, location: str,
     anns["category"] = anns["type"].map({k: v[0] for k, v in CATEGORIES.items()})
     anns["attribute"] = _attributes(anns, cfg)
     anns = anns.sort_values(["scene", "sample", "agent"], kind="stable").reset_index(drop=True)
-    if cfg.annotation_noise_m > 0:
-        # vehicles that never move keep their exact boxes: jitter would lengthen their path past the
-        # stationary rule's 1 m and make them curvy tracks for the frequency multiplier
-        moves = anns.groupby(["scene", "agent"])["attribute"].transform(lambda a: (a == "vehicle.moving").any())
-        vehicle = (anns["category"].isin(VEHICLE_CATEGORIES) & moves).to_numpy()
-        jitter = np.random.default_rng(noise_seed).normal(0.0, cfg.annotation_noise_m, (int(vehicle.sum()), 2))
-        anns.loc[vehicle, "x"] += jitter[:, 0]
-        anns.loc[vehicle, "y"] += jitter[:, 1]
+    # agents that never move within the scene keep their exact boxes: jitter would lengthen a parked
+    # vehicle's path past the stationary rule's 1 m and make it a curvy track for the frequency multiplier
+    _jitter(anns, _moving_agents(anns, VEHICLE_CATEGORIES, "vehicle.moving"), cfg.annotation_noise_m, noise_seed)
+    _jitter(anns, _moving_agents(anns, PEDESTRIAN_CATEGORIES, "pedestrian.moving"),
+            cfg.pedestrian_annotation_noise_m, noise_seed + PEDESTRIAN_NOISE_STREAM)
     # Busy crosswalks: SUMO lets a few boxes overlap; drop the lower-priority one (ped < bike < vehicle).
     pairs = overlapping_pairs(anns, anns["scene"].to_numpy() * cfg.frames_per_scene + anns["sample"].to_numpy())
     prio = anns["type"].map({k: v[1] for k, v in CATEGORIES.items()}).to_numpy()
