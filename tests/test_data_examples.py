@@ -394,6 +394,53 @@ def test_a_training_epoch_resumed_at_a_batch_gives_the_rest_of_the_epoch(start):
         torch.testing.assert_close(a.rotation_deg, b.rotation_deg, rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("start", [0, 4, 7])
+def test_passes_repeat_a_node_types_batches_in_new_shuffles_and_resume_within_them(start):
+    """``ExperimentConfig.passes``: PEDESTRIAN=2 trains the pedestrians' examples twice per
+    epoch, the first pass the very batches of a run without passes, the second another
+    shuffle of the same examples; an epoch resumed at any batch gives the rest of it."""
+    from riskpred.experiments.config import ExperimentConfig
+    from riskpred.experiments.study import _train_batches
+
+    tracks = [(0, line(0, 0, 1, 0)), (0, line(0, 3, 1, 0)), (0, line(6, 3, 1, 0)), (2, line(3, 0, 0, 1, 10)),
+              (0, line(9, 0, 4, 0)), (1, line(9, 6, 4, 1, 11))]
+    scene = make_scene(tracks, ["PEDESTRIAN"] * 4 + ["VEHICLE"] * 2)
+    data_config = DataConfig(node_types=("PEDESTRIAN", "VEHICLE"), map_node_types=())
+
+    def epoch(**passes):
+        cfg = ExperimentConfig(node_types=("PEDESTRIAN", "VEHICLE"), batch_size=2, seed=3, passes=passes)
+        builders = {nt: ExampleBuilder([scene], nt, data_config) for nt in cfg.node_types}
+        return _train_batches([scene], {}, data_config, cfg, builders)
+
+    def key(batch):
+        return batch.node_type, tuple(batch.agent_index.tolist()), tuple(batch.timestep.tolist())
+
+    once, twice = list(epoch()(2)), epoch(PEDESTRIAN=2)
+    pedestrians = sum(b.node_type == "PEDESTRIAN" for b in once)
+    whole = list(twice(2))
+    assert len(whole) == len(once) + pedestrians and pedestrians > 2
+    assert [key(b) for b in whole[:pedestrians]] == [key(b) for b in once[:pedestrians]]
+    second = whole[pedestrians:2 * pedestrians]
+    assert {b.node_type for b in second} == {"PEDESTRIAN"} and [key(b) for b in second] != [key(b) for b in once[:pedestrians]]
+    assert sorted(sum((list(zip(b.agent_index.tolist(), b.timestep.tolist())) for b in second), [])) == \
+        sorted(sum((list(zip(b.agent_index.tolist(), b.timestep.tolist())) for b in once[:pedestrians]), []))
+    assert [key(b) for b in whole[2 * pedestrians:]] == [key(b) for b in once[pedestrians:]]
+    assert [key(b) for b in twice(2, start)] == [key(b) for b in whole[start:]]
+
+
+def test_passes_are_checked():
+    from riskpred.commands.train import parse_passes
+    from riskpred.experiments.config import ExperimentConfig
+
+    assert parse_passes(["PEDESTRIAN=3"]) == {"PEDESTRIAN": 3}
+    with pytest.raises(ValueError, match="--passes PEDESTRIAN:3: expected TYPE=N"):
+        parse_passes(["PEDESTRIAN:3"])
+    for bad in ({"PEDESTRIAN": 0}, {"BICYCLE": 2}):
+        with pytest.raises(ValueError, match="ExperimentConfig.passes: expected a count >= 1 per trained node type"):
+            ExperimentConfig(passes=bad)
+    assert ExperimentConfig.from_dict(ExperimentConfig(passes={"PEDESTRIAN": 3}).to_dict()).passes_of("PEDESTRIAN") == 3
+
+
 def test_frequency_multiplier_classes_at_the_curvature_and_length_thresholds():
     """Trajectron++'s counters by hand: over the non-robot vehicles in scene
     order, ``seen`` counts every one, a moving track (longer than 1 m) of

@@ -65,6 +65,10 @@ def register(subparsers) -> None:
                         help="do not repeat curvy vehicle tracks (Trajectron++ node_freq_mult_train)")
     add_node_types_argument(parser, default["node_types"], "each type has a model and batches of its own, so a "
                             "type alone trains as it does beside the others, on other random draws")
+    parser.add_argument("--passes", nargs="+", default=[], metavar="TYPE=N",
+                        help="N passes over a node type's training examples per epoch (default: one per type, "
+                             "the paper's schedule; a deviation for a type with too few examples, e.g. "
+                             "PEDESTRIAN=3 gives it the steps of three times the epochs)")
     parser.add_argument("--train-stride", type=int, default=default["train_stride"],
                         help="train on the examples of every k-th timestep (default 1: all)")
     parser.add_argument("--eval-stride", type=int, default=default["eval_stride"],
@@ -111,6 +115,17 @@ def check_arguments(args: argparse.Namespace) -> None:
                          "--fresh would delete them")
 
 
+def parse_passes(items: list[str]) -> dict[str, int]:
+    """``--passes`` items ``TYPE=N`` as {TYPE: N}; ValueError naming the item otherwise."""
+    passes = {}
+    for item in items:
+        node_type, _, count = item.partition("=")
+        if not count.isdigit() or not node_type:
+            raise ValueError(f"--passes {item}: expected TYPE=N, e.g. PEDESTRIAN=3")
+        passes[node_type] = int(count)
+    return passes
+
+
 def run_config(args: argparse.Namespace):
     """The ``RunConfig`` of parsed ``riskpred train`` arguments, built once and
     passed whole (also read back from a run's recorded command line by
@@ -123,7 +138,7 @@ def run_config(args: argparse.Namespace):
         eval_batch_size=args.eval_batch_size, kde_samples=args.kde_samples, device=args.device,
         augment=not args.no_augment, frequency_multiplier=not args.no_frequency_multiplier,
         train_stride=args.train_stride, eval_stride=args.eval_stride, most_likely_mode=args.most_likely_mode,
-        node_types=node_types(args),
+        node_types=node_types(args), passes=parse_passes(args.passes),
         model=dataclasses.replace(ModelConfig.int_ee_me(), loss_normalisation=args.loss_normalisation))
     return RunConfig(experiment, Path(args.out), data_source(args), fresh=args.fresh,
                      checkpoint_every=args.checkpoint_every, tensorboard=args.tensorboard)

@@ -35,6 +35,11 @@ class ExperimentConfig:
     frequency_multiplier: bool = True  # Trajectron++ node_freq_mult_train (repeats curvy vehicle tracks)
     train_stride: int = 1  # keep training examples whose timestep is a multiple of this (1: all)
     node_types: tuple[str, ...] = ("VEHICLE", "PEDESTRIAN")
+    # node type -> passes over its training examples per epoch (absent: 1, the original's one
+    # pass). A deviation from the paper's schedule, for a type with too few examples to learn in
+    # its epochs: each pass is a shuffle of its own, and the type's learning-rate decay and
+    # annealers step with every batch, so 3 passes give it the steps of three times the epochs
+    passes: dict[str, int] = field(default_factory=dict)
     device: str = "cpu"
     eval_horizon: int = 8  # steps predicted at test time (4 s at 2 Hz)
     eval_min_future: int = 8  # test examples need this many future steps
@@ -58,6 +63,14 @@ class ExperimentConfig:
                              f"got {self.most_likely_mode!r}")
         if self.prefetch_batches < 0:
             raise ValueError(f"ExperimentConfig.prefetch_batches: expected >= 0, got {self.prefetch_batches}")
+        for node_type, count in self.passes.items():
+            if node_type not in self.node_types or not isinstance(count, int) or count < 1:
+                raise ValueError(f"ExperimentConfig.passes: expected a count >= 1 per trained node type "
+                                 f"{self.node_types}, got {node_type!r}: {count!r}")
+
+    def passes_of(self, node_type: str) -> int:
+        """Passes over ``node_type``'s training examples per epoch."""
+        return self.passes.get(node_type, 1)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

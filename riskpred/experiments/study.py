@@ -44,31 +44,38 @@ from riskpred.training.loop import TrainResult, train
 from riskpred.training.provenance import command_line, invocation, source_commit
 
 
+PASS_SEED_STRIDE = 1_000_000  # shuffle seed offset of a node type's second, third ... pass of an epoch
+
+
 def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentConfig, builders):
     """Epoch -> batches: every node type's training batches in turn (as the
-    original trains one node type's loader after the other), weighted. Under
+    original trains one node type's loader after the other), each type's
+    passes (``ExperimentConfig.passes``) one after the other, weighted. Under
     torchrun each rank gets its share of the same global batches."""
+    plan = [(node_type, offset, index) for offset, node_type in enumerate(cfg.node_types)
+            for index in range(cfg.passes_of(node_type))]
 
     def streams(epoch: int, skips: Sequence[int]) -> list[Counted]:
-        """Each node type's batches of ``epoch``, the first ``skips[i]`` of the i-th left out."""
+        """Each pass's batches of ``epoch`` in ``plan``'s order, the first ``skips[i]`` of the i-th left out
+        (a first pass draws the shuffle of a run without passes)."""
         return [distributed.training_batches(
             scenes, node_type, data_config, builders[node_type], batch_size=cfg.batch_size, shuffle=True,
-            seed=cfg.seed * 1000 + epoch * 10 + offset, augment=cfg.augment,
+            seed=cfg.seed * 1000 + epoch * 10 + offset + PASS_SEED_STRIDE * index, augment=cfg.augment,
             frequency_multiplier=cfg.frequency_multiplier, timestep_stride=cfg.train_stride,
             prefetch=cfg.prefetch_batches, skip=skip)
-            for offset, (node_type, skip) in enumerate(zip(cfg.node_types, skips))]
+            for (node_type, offset, index), skip in zip(plan, skips)]
 
     def epoch_batches(epoch: int, start: int = 0) -> Counted:
         """The epoch's batches from its ``start``-th on (a resumed epoch: the
         ones before are not built)."""
-        per_type = streams(epoch, [0] * len(cfg.node_types))
-        if start:  # the leading batches fall on the node types' streams in their order
-            ends = np.cumsum([len(batches) for batches in per_type])
-            per_type = streams(epoch, [int(np.clip(start - (end - len(batches)), 0, len(batches)))
-                                       for end, batches in zip(ends, per_type)])
+        per_pass = streams(epoch, [0] * len(plan))
+        if start:  # the leading batches fall on the passes' streams in their order
+            ends = np.cumsum([len(batches) for batches in per_pass])
+            per_pass = streams(epoch, [int(np.clip(start - (end - len(batches)), 0, len(batches)))
+                                       for end, batches in zip(ends, per_pass)])
         # each stream builds (and prefetches) its batches only when the iteration reaches it
-        weighted = (weight_batch(batch, cfg.scheme, heatmaps) for batches in per_type for batch in batches)
-        return Counted(weighted, sum(len(batches) for batches in per_type))
+        weighted = (weight_batch(batch, cfg.scheme, heatmaps) for batches in per_pass for batch in batches)
+        return Counted(weighted, sum(len(batches) for batches in per_pass))
 
     return epoch_batches
 
@@ -76,11 +83,11 @@ def _train_batches(scenes, heatmaps, data_config: DataConfig, cfg: ExperimentCon
 def training_data(cfg: ExperimentConfig, data_config: DataConfig) -> dict:
     """What the weighted batches of ``cfg`` depend on beyond the model and
     training configs (the scheme, batching, augmentation, the frequency
-    multiplier, the stride, the node types and the data config): stored in the
+    multiplier, the stride, the node types and their passes, the data config): stored in the
     checkpoints, so a run folder is not resumed under another scheme."""
     return {"scheme": cfg.scheme, "batch_size": cfg.batch_size, "augment": cfg.augment,
             "frequency_multiplier": cfg.frequency_multiplier, "train_stride": cfg.train_stride,
-            "node_types": list(cfg.node_types), "data_config": data_config.to_dict()}
+            "node_types": list(cfg.node_types), "passes": dict(cfg.passes), "data_config": data_config.to_dict()}
 
 
 def train_scheme(run: RunConfig, train_scenes: Sequence[SceneArrays], heatmaps: dict[str, RiskHeatmap],
