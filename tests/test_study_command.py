@@ -60,6 +60,7 @@ def test_pending_runs_finish_a_started_run_then_go_seed_by_seed_and_parse_as_ris
     assert (args.scheme, args.seed, args.portable_numerics) == ("location_risk+non_stationary", 2, True)
     assert args.out == str(study / "location_risk_plus_non_stationary" / "seed2")
     assert args.epochs == 12 and args.kde_samples == 2000  # the paper's schedule: riskpred train's defaults
+    assert args.passes == ["PEDESTRIAN=3"]  # but for the pedestrians' passes per epoch
 
 
 def test_status_only_prints_and_starts_nothing(study, launched, capsys):

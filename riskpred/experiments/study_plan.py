@@ -28,10 +28,16 @@ def pending_runs(status: pd.DataFrame) -> list[tuple[str, int]]:
     return [(row.scheme, int(row.seed)) for row in todo.itertuples()]
 
 
+# The study's one deviation from the paper's schedule: the city's pedestrians get three passes per
+# epoch. Its 335 scenes give them about 105 batches an epoch, too few steps in 12 epochs to beat the
+# released nuScenes model, trained on 2.5 times the scenes (results/city_study/README.md has the runs).
+STUDY_PASSES = ("PEDESTRIAN=3",)
+
+
 def train_arguments(study_dir: str | Path, scheme: str, seed: int, device: str = "cpu") -> list[str]:
     """The ``riskpred train`` arguments of one run of the study, as the
     results README gives them: the paper's schedule (``riskpred train``'s
-    defaults) under the portable numerics the committed evaluations are
-    audited with."""
+    defaults) but for ``STUDY_PASSES``, under the portable numerics the
+    committed evaluations are audited with."""
     return ["train", "--scheme", scheme, "--seed", str(seed), "--out", str(run_folder(study_dir, scheme, seed)),
-            "--portable-numerics", "--device", device]
+            "--passes", *STUDY_PASSES, "--portable-numerics", "--device", device]
