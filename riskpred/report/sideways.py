@@ -1,10 +1,11 @@
 """Test examples whose track jumps sideways: a lane change of a lane width in one step.
 
-The sample city's vehicles change lanes at once, as SUMO does by default: in
-about 0.7 % of their 0.5 s steps a moving vehicle moves more than 1 m across
-its heading, which no real vehicle does and which the model's unicycle
-dynamics can only explain by extreme controls. Whether that keeps a model
-from learning the city is an experiment: each test example is marked when a
+With SUMO's default instant lane change, about 0.7 % of a moving vehicle's
+0.5 s steps moved more than 1 m across its heading, which no real vehicle does
+and which the model's unicycle dynamics can only explain by extreme controls;
+the sample city now spreads a lane change over 3 s, and such steps are rare
+(a teleport, a lane change within a junction). Where they are and what they
+do to a comparison is an experiment on any data: each test example is marked when a
 step of its track within its history or its predicted future moves more than
 ``threshold_m`` across the heading (the mean of the two frames' headings, so
 that a turn along an arc counts as 0, as ``riskpred sample-city`` measures
