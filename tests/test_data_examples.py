@@ -421,9 +421,13 @@ def test_passes_repeat_a_node_types_batches_in_new_shuffles_and_resume_within_th
     assert len(whole) == len(once) + pedestrians and pedestrians > 2
     assert [key(b) for b in whole[:pedestrians]] == [key(b) for b in once[:pedestrians]]
     second = whole[pedestrians:2 * pedestrians]
-    assert {b.node_type for b in second} == {"PEDESTRIAN"} and [key(b) for b in second] != [key(b) for b in once[:pedestrians]]
-    assert sorted(sum((list(zip(b.agent_index.tolist(), b.timestep.tolist())) for b in second), [])) == \
-        sorted(sum((list(zip(b.agent_index.tolist(), b.timestep.tolist())) for b in once[:pedestrians]), []))
+    first = once[:pedestrians]
+    assert {b.node_type for b in second} == {"PEDESTRIAN"} and [key(b) for b in second] != [key(b) for b in first]
+
+    def examples(batches):
+        return sorted(pair for b in batches for pair in zip(b.agent_index.tolist(), b.timestep.tolist()))
+
+    assert examples(second) == examples(first)
     assert [key(b) for b in whole[2 * pedestrians:]] == [key(b) for b in once[pedestrians:]]
     assert [key(b) for b in twice(2, start)] == [key(b) for b in whole[start:]]
 

@@ -43,7 +43,6 @@ from riskpred.training.checkpoints import epoch_folder, load_model
 from riskpred.training.loop import TrainResult, train
 from riskpred.training.provenance import command_line, invocation, source_commit
 
-
 PASS_SEED_STRIDE = 1_000_000  # shuffle seed offset of a node type's second, third ... pass of an epoch
 
 
