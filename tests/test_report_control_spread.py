@@ -141,8 +141,9 @@ def test_command_prints_the_spread_and_the_wide_values(capsys, shared_data, tmp_
     assert cli.main(["import-weights", "--weights", str(released / "trajectron_int_ee_me-12.npz"),
                      "--config", str(released / "trajectron_int_ee_me.config.json"), "--out", str(run)]) == 0
     capsys.readouterr()
-    assert cli.main(["diagnose-latent", "--run", str(run), "--max-batches", "4", "--batch-size", "64",
-                     "--control-spread", "--threads", "1"]) == 0
+    # a threshold under the default 50, so that the first 64 test examples have wide values on any city
+    assert cli.main(["diagnose-latent", "--run", str(run), "--max-batches", "1", "--batch-size", "64",
+                     "--control-spread", "--wide", "20", "--threads", "1"]) == 0
     out = capsys.readouterr().out
     assert "first decoded control, all 25 latent values" in out and "prior mass wide (%)" in out
     assert "latent values wide for some example:" in out and "acceleration (m/s^2)" in out

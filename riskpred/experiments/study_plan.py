@@ -29,8 +29,8 @@ def pending_runs(status: pd.DataFrame) -> list[tuple[str, int]]:
 
 
 # The study's one deviation from the paper's schedule: the city's pedestrians get three passes per
-# epoch. Its 335 scenes give them about 105 batches an epoch, too few steps in 12 epochs to beat the
-# released nuScenes model, trained on 2.5 times the scenes (results/city_study/README.md has the runs).
+# epoch. The city has well under half nuScenes trainval's scenes, too few pedestrian steps in 12
+# epochs to beat the released nuScenes model (results/city_study/README.md says how that was tried).
 STUDY_PASSES = ("PEDESTRIAN=3",)
 
 

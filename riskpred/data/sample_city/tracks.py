@@ -154,7 +154,7 @@ def _assign_instances(anns: pd.DataFrame) -> pd.DataFrame:
 def _moving_agents(anns: pd.DataFrame, categories, moving_attribute: str) -> np.ndarray:
     """[len(anns)] True for the annotations of an agent of ``categories`` that carries
     ``moving_attribute`` at some key frame of its scene."""
-    moves = anns.groupby(["scene", "agent"])["attribute"].transform(lambda a: (a == moving_attribute).any())
+    moves = (anns["attribute"] == moving_attribute).groupby([anns["scene"], anns["agent"]]).transform("any")
     return (anns["category"].isin(categories) & moves).to_numpy()
 
 
