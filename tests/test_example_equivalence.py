@@ -67,11 +67,11 @@ rotated or not:
    neighbours' histories enter unrotated, relative to the rotated node
    (``test_augmented_neighbours_match``).
 
-What is left: neighbour order (``test_neighbour_order_matches``). The
-original orders nodes by ``pd.unique`` of rows sorted by frame with pandas'
-(unstable) quicksort; riskpred in first-appearance order of the (frame,
-annotation) stable sort. Same sets, different slots; the model sums the
-neighbour encodings, so only rounding differs.
+Neighbour order (``test_neighbour_order_matches``): the original orders its
+nodes by ``pd.unique`` of rows sorted by frame with an unstable quicksort;
+riskpred takes the same permutation (``riskpred/data/nuscenes.py``
+``original_row_order``), so every neighbour slot holds the same node. The
+model sums the neighbour encodings: any other order differs by rounding.
 
 Patches to the original (the minimum to run it here, all in this file):
 
@@ -781,9 +781,8 @@ def test_neighbour_order_matches(ctx):
     assert not any(n for n, _ in orders.values()), (
         f"neighbour slots in a different order (count, first: example, edge, original order, riskpred order): "
         f"{orders}. Same sets and histories; the original orders its nodes by pd.unique of the rows sorted by "
-        "frame with an unstable quicksort (process_data.py data.sort_values('frame_id')), riskpred by first "
-        "appearance in the stable (frame, annotation) order (riskpred/data/nuscenes.py build_scene). The "
-        "original's model sums the neighbour encodings (edge_state_combine_method 'sum'): rounding only")
+        "frame with an unstable quicksort (process_data.py data.sort_values('frame_id')); riskpred takes that "
+        "permutation in riskpred/data/nuscenes.py original_row_order")
 
 
 def test_frequency_multipliers_match(ctx):

@@ -315,6 +315,22 @@ def _ego_rows(nusc, samples: list[dict], scene_name: str) -> pd.DataFrame:
                          "length": EGO_SIZE[0], "width": EGO_SIZE[1], "height": EGO_SIZE[2]})
 
 
+def original_row_order(rows: pd.DataFrame) -> pd.DataFrame:
+    """``rows`` (one per annotation and ego pose, columns ``frame`` and
+    ``order``) in the order the original's process_data.py leaves its table:
+    appended sample by sample (annotations in the sample's list, the ego pose
+    last), then sorted by frame with an unstable quicksort. That order fixes
+    the agents' order (first appearance, as its ``pd.unique``) and so the
+    order of every example's neighbour slots. numpy's argsort of an object
+    array is the generic introsort that pandas 0.25 / numpy 1.16 ran on int64
+    frames; numpy's own int64 quicksort now dispatches to SIMD kernels that
+    order equal frames differently from CPU to CPU, so it is not used. The
+    order is taken over both node types and the ego, as the original always
+    builds them, so it does not depend on ``DataConfig.node_types``."""
+    appended = rows.sort_values(["frame", "order"], kind="stable").reset_index(drop=True)
+    return appended.iloc[np.argsort(appended["frame"].to_numpy(dtype=object), kind="quicksort")]
+
+
 def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConfig,
                 counts: Counter) -> Optional[SceneArrays]:
     """One scene's arrays, or None (counted in ``counts``) if no agent survives.
@@ -323,15 +339,14 @@ def build_scene(nusc, scene: dict, ann: pd.DataFrame, nusc_map, config: DataConf
     ``order`` (position in the sample's annotation list) and ``type`` columns."""
     samples = scene_samples(nusc, scene, config.last_keyframe)
     num_frames = len(samples)
-    wanted = ann[(ann["type"] >= 0) & (ann["frame"] < num_frames)]
-    wanted = wanted[wanted["type"].isin([NODE_TYPE_IDS[t] for t in config.node_types])]
-    rows = pd.DataFrame({"frame": wanted["frame"], "order": wanted["order"], "agent": wanted["instance_token"],
-                         "type": wanted["type"], "robot": False, "x": wanted["x"], "y": wanted["y"],
-                         "yaw": wanted["yaw"], "length": wanted["length"], "width": wanted["width"],
-                         "height": wanted["height"]})
-    if "VEHICLE" in config.node_types:
-        rows = pd.concat([rows, _ego_rows(nusc, samples, scene["name"])], ignore_index=True)
-    rows = rows.sort_values(["frame", "order"], kind="stable").reset_index(drop=True)
+    kept = ann[(ann["type"] >= 0) & (ann["frame"] < num_frames)]
+    rows = pd.DataFrame({"frame": kept["frame"], "order": kept["order"], "agent": kept["instance_token"],
+                         "type": kept["type"], "robot": False, "x": kept["x"], "y": kept["y"],
+                         "yaw": kept["yaw"], "length": kept["length"], "width": kept["width"],
+                         "height": kept["height"]})
+    rows = pd.concat([rows, _ego_rows(nusc, samples, scene["name"])], ignore_index=True)
+    rows = original_row_order(rows)
+    rows = rows[rows["type"].isin([NODE_TYPE_IDS[t] for t in config.node_types])].reset_index(drop=True)
     if rows.empty:
         counts["scene_without_agents"] += 1
         return None

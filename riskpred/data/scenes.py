@@ -17,8 +17,10 @@ import numpy as np
 from riskpred.runtime.notices import describe
 from riskpred.runtime.paths import atomic_write
 
-SCHEMA_VERSION = 3  # 3: a frozen vehicle's last_frame may lie past the scene's last frame
-# (2: 0/255 map rasters stored as packed bits, ``<field>_bits`` + ``<field>_shape``)
+# 2: 0/255 map rasters stored as packed bits, ``<field>_bits`` + ``<field>_shape``;
+# 3: a frozen vehicle's last_frame may lie past the scene's last frame;
+# 4: agents in the original's order (nuscenes.original_row_order)
+SCHEMA_VERSION = 4
 
 # risk_role values
 ROLE_OTHER, ROLE_MOVING_VEHICLE, ROLE_VRU = 0, 1, 2
