@@ -2,8 +2,9 @@
 
 Everything in the paper's tables is a group-by over this table, so the model
 is run once and any slice is computed later. ``evaluate`` computes it, a run
-writes it as ``RESULT_FILE`` (gzipped csv: the study's full test splits make
-tens of MB of text) and ``riskpred.report`` reads it.
+writes it as ``RESULT_FILE`` (gzipped csv, floats at ``RESULT_DIGITS``
+significant digits: the study's full test splits make tens of MB of text) and
+``riskpred.report`` reads it.
 
 Columns (units):
   scheme          weight scheme that trained the model (str)
@@ -39,6 +40,7 @@ not required of older tables:
 """
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Mapping
 
@@ -47,6 +49,10 @@ import pandas as pd
 from riskpred.runtime.paths import atomic_write, atomic_write_text
 
 RESULT_FILE = "per_example.csv.gz"  # a run folder's result table
+# Significant digits of a stored float: a relative error of at most 5e-8, under the 6e-8 of the float32 in
+# which the model predicts, at two thirds of the bytes of the full float64 text.
+RESULT_DIGITS = 8
+RESULT_FLOAT_FORMAT = f"%.{RESULT_DIGITS}g"
 
 RESULT_COLUMNS = (
     "scheme", "seed", "node_type", "scene", "t", "agent", "map_name", "x", "y",
@@ -66,19 +72,27 @@ def read_results(path: str | Path) -> pd.DataFrame:
 
 
 def write_results(table: pd.DataFrame, path: str | Path) -> Path:
-    """Write atomically (temp file, then rename) so no half-written table is left."""
+    """Write atomically (temp file, then rename) so no half-written table is
+    left, every float at ``RESULT_DIGITS`` significant digits."""
     path = Path(path)
     missing = [c for c in RESULT_COLUMNS if c not in table.columns]
     if missing:
         raise ValueError(f"result table lacks columns {missing}")
-    return write_csv(table, path)
+    return write_csv(table, path, float_format=RESULT_FLOAT_FORMAT)
 
 
-def write_csv(table: pd.DataFrame, path: str | Path) -> Path:
+def as_stored(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` as :func:`read_results` gets it back from :func:`write_results`
+    (floats at ``RESULT_DIGITS`` digits, dtypes as a csv reader infers them):
+    what a summary written beside the file must be computed from."""
+    return pd.read_csv(io.StringIO(table.to_csv(index=False, float_format=RESULT_FLOAT_FORMAT)))
+
+
+def write_csv(table: pd.DataFrame, path: str | Path, float_format: str | None = None) -> Path:
     """Any table as csv, atomically (a temp file in the same folder, then a
     rename); gzipped where ``path`` ends in ``.gz``, with no time stamp in the
     gzip header, so the same table gives the same bytes."""
-    text = table.to_csv(index=False)
+    text = table.to_csv(index=False, float_format=float_format)
     if str(path).endswith(".gz"):
         import gzip
 
