@@ -64,7 +64,8 @@ def test_committed_released_checkpoint_is_the_import_of_the_published_weights(ru
     missing = missing_public_data(["weights"])
     if missing:
         pytest.skip(missing)
-    import_released(*released_files(paths.shared_data() / "trajectron_weights", run.name), tmp_path / "imported")
+    scheme = json.loads((run / "config.json").read_text())["experiment"]["scheme"]  # the folder: + as _plus_
+    import_released(*released_files(paths.shared_data() / "trajectron_weights", scheme), tmp_path / "imported")
     imported, _ = load_model(tmp_path / "imported")
     committed, _ = load_model(run)
     assert imported.cfg == committed.cfg
