@@ -19,7 +19,7 @@ from riskpred.report import (
 )
 from riskpred.report.slices import SLICE_LABEL_COLUMNS, slice_labels
 from riskpred.report.tables import TABLE_SPECS, best_cells
-from riskpred.schema.results import RESULT_COLUMNS, as_stored, read_results, write_results
+from riskpred.schema.results import RESULT_COLUMNS, read_results, write_results
 
 SCHEMES = {"baseline": 0.0, "location_risk": -0.1, "non_stationary": 0.05, "location_risk+non_stationary": 0.02}
 HORIZONS = (1.0, 2.0, 3.0, 4.0)
@@ -187,8 +187,8 @@ def test_a_gzipped_result_table_reads_back_and_has_the_same_bytes_each_time(tmp_
     first = write_results(table, tmp_path / "a" / "per_example.csv.gz").read_bytes()
     second = write_results(table, tmp_path / "b" / "per_example.csv.gz").read_bytes()
     assert first[:2] == b"\x1f\x8b" and first == second  # gzip, no time stamp in its header
-    back = read_results(tmp_path / "a" / "per_example.csv.gz")
-    pd.testing.assert_frame_equal(back, as_stored(table))
+    again = write_results(read_results(tmp_path / "a" / "per_example.csv.gz"), tmp_path / "c" / "per_example.csv.gz")
+    assert again.read_bytes() == first  # a table read back writes the same bytes: nothing is lost twice
 
 
 def test_a_stored_result_table_keeps_every_float_to_eight_significant_digits(tmp_path):

@@ -37,7 +37,7 @@ from riskpred.risk import RiskHeatmap, load_heatmaps, weight_batch
 from riskpred.runtime import paths
 from riskpred.runtime.numerics import PORTABLE_CPU_NUMERICS
 from riskpred.runtime.paths import atomic_write_json
-from riskpred.schema.results import RESULT_COLUMNS, RESULT_FILE, as_stored, column_means, write_results
+from riskpred.schema.results import RESULT_COLUMNS, RESULT_FILE, column_means, read_results, write_results
 from riskpred.training import distributed
 from riskpred.training.checkpoints import epoch_folder, load_model
 from riskpred.training.loop import TrainResult, train
@@ -270,8 +270,8 @@ def evaluate_into(model: Trajectron, data: ExperimentData, heatmaps: dict[str, R
                   "torch_threads": torch.get_num_threads(),
                   "examples": int((table["horizon_s"] == cfg.horizons_s[0]).sum()),
                   "numerics": {name: os.environ.get(name) for name in PORTABLE_CPU_NUMERICS}}
-    table = as_stored(table)
-    write_results(table, out_dir / RESULT_FILE)
+    # the summary is the file's: its floats at the stored digits, its dtypes as a reader infers them
+    table = read_results(write_results(table, out_dir / RESULT_FILE))
     metrics = summary_metrics(table)
     metrics.update({"most_likely_mode": cfg.most_likely_mode, "best_of": cfg.best_of, "kde_samples": cfg.kde_samples,
                     "dataroot": paths.portable(data.root), "version": data.version,

@@ -40,7 +40,6 @@ not required of older tables:
 """
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Mapping
 
@@ -79,13 +78,6 @@ def write_results(table: pd.DataFrame, path: str | Path) -> Path:
     if missing:
         raise ValueError(f"result table lacks columns {missing}")
     return write_csv(table, path, float_format=RESULT_FLOAT_FORMAT)
-
-
-def as_stored(table: pd.DataFrame) -> pd.DataFrame:
-    """``table`` as :func:`read_results` gets it back from :func:`write_results`
-    (floats at ``RESULT_DIGITS`` digits, dtypes as a csv reader infers them):
-    what a summary written beside the file must be computed from."""
-    return pd.read_csv(io.StringIO(table.to_csv(index=False, float_format=RESULT_FLOAT_FORMAT)))
 
 
 def write_csv(table: pd.DataFrame, path: str | Path, float_format: str | None = None) -> Path:
